@@ -1,0 +1,388 @@
+"""Quasi-steady aerodynamics: blade elements on the wings, drag and moment on the body.
+
+Wings (fmech's blade-element model, docs/model.md section 3)
+    N spanwise strips with centres r_i = (i + 1/2) R / N, width R/N, chord
+    c_i from the chord table. For strip i of a wing with span unit vector s,
+    chord unit vector c_hat (towards the leading edge) and normal n, all in B:
+
+    * V   = v_B + omega_B x p_i + w_rel x (r_i s)   strip velocity relative to the air
+    * V_c = V - (V . s) s                          spanwise part removed; U = |V_c|
+    * alpha = angle(V_c, c_hat) in [0, pi]          angle of attack
+    * lift  = 1/2 rho C_L(alpha) c dr U^2 e_L,  e_L = (c_hat - cos(alpha) V_c/U) / sin(alpha)
+    * drag  = -1/2 rho C_D(alpha) c dr U^2 V_c/U
+    * rot.  = C_rot rho U omega_s c^2 dr n_s,   omega_s = (omega_B + w_rel) . s,
+              n_s = the normal on the side of (s x V_c)   (Kutta-Joukowski sense)
+    * added mass (optional, off by default) = -rho pi/4 c^2 dr (a_mid . n) n,
+              a_mid the acceleration of the mid-chord point in the prescribed wing
+              motion relative to the body.
+
+    Every force acts at p_i = hinge + r_i s on the rotation axis; moments are
+    about the body centre of mass.
+
+Body (paper eqs. 5-7)
+    F = -1/2 rho S |v| (C_P v_P e_P + C_N v_perp), v_perp = v - v_P e_P
+    M = 1/2 rho S L |v|^2 [ C_M(alpha_p) cos^2(sigma) e_y - C_M^odd(alpha_y) sin^2(sigma) e_N ]
+    with alpha_p = atan2(v_N, v_P), alpha_y = atan2(v_y, v_P), sigma the direction
+    of v_perp in the (e_N, e_y) plane. In the x-z plane this is exactly the
+    paper's eq. 6.
+
+Both a plain numpy reference (``*_reference``) and compiled numba kernels are
+provided; tests check they agree to 1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from guf.morphology import Body, Morphology, Wing
+
+COEFFICIENT_SETS = ("fmech", "dickinson1999")
+_COEF_ID = {"fmech": 0, "dickinson1999": 1}
+
+
+class AeroError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Aero:
+    """Parameters of the wing aerodynamics."""
+
+    n_strips: int = field(default=20, metadata={"unit": "1", "source": "issue 2; fmech default 10", "doc": "blade elements per wing"})
+    coefficients: str = field(
+        default="fmech",
+        metadata={"unit": "", "source": "fmech; Dickinson, Lehmann & Sane 1999", "doc": "fmech | dickinson1999"},
+    )
+    rotational: float = field(
+        default=0.75,
+        metadata={"unit": "1", "source": "fmech; Sane & Dickinson 2002", "doc": "C_rot of the rotational force (0 disables it)"},
+    )
+    added_mass: bool = field(default=False, metadata={"unit": "", "source": "Sane & Dickinson 2001", "doc": "add the added-mass force"})
+    body: bool = field(default=True, metadata={"unit": "", "source": "paper eqs. 5-7", "doc": "body drag and pitching moment"})
+
+    def __post_init__(self):
+        if self.coefficients not in COEFFICIENT_SETS:
+            raise AeroError(f"unknown coefficient set {self.coefficients!r}; choose one of {COEFFICIENT_SETS}")
+        if not (isinstance(self.n_strips, (int, np.integer)) and 1 <= self.n_strips <= 1000):
+            raise AeroError(f"n_strips must be an integer in [1, 1000], got {self.n_strips!r}")
+
+    @property
+    def coef_id(self) -> int:
+        return _COEF_ID[self.coefficients]
+
+
+@dataclass(frozen=True)
+class Strips:
+    """Blade-element geometry: centres r (mm), chords c (mm), widths dr (mm)."""
+
+    r: np.ndarray
+    c: np.ndarray
+    dr: np.ndarray
+
+    @classmethod
+    def of(cls, wing: Wing, n: int) -> "Strips":
+        dr = wing.length / n
+        r = (np.arange(n) + 0.5) * dr
+        return cls(r=r, c=wing.chord(r), dr=np.full(n, dr))
+
+
+# ---------------------------------------------------------------------------
+# force coefficients
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def force_coefficients(alpha, coef_id):
+    """(C_L, C_D) at angle of attack alpha in [0, pi].
+
+    coef_id 0: fmech, C_L = 3.3207 sin a cos a, C_D = 3.1670 sin^2 a + 0.4123.
+    coef_id 1: Dickinson, Lehmann & Sane 1999 (angles in degrees, fitted on
+    0..90 deg): C_L = 0.225 + 1.58 sin(2.13 a - 7.20), C_D = 1.92 - 1.55 cos(2.04 a - 9.82),
+    reflected about 90 deg (C_L odd, C_D even) for a trailing edge first.
+    """
+    if coef_id == 0:
+        s = math.sin(alpha)
+        return 3.3207 * s * math.cos(alpha), 3.1670 * s * s + 0.4123
+    sign = 1.0
+    a = alpha
+    if a > 0.5 * math.pi:
+        a = math.pi - a
+        sign = -1.0
+    ad = math.degrees(a)
+    cl = 0.225 + 1.58 * math.sin(math.radians(2.13 * ad - 7.20))
+    cd = 1.92 - 1.55 * math.cos(math.radians(2.04 * ad - 9.82))
+    return sign * cl, cd
+
+
+def force_coefficients_reference(alpha, coefficients: str):
+    """Vectorised numpy version of :func:`force_coefficients`."""
+    alpha = np.asarray(alpha, dtype=float)
+    if coefficients == "fmech":
+        return 3.3207 * np.sin(alpha) * np.cos(alpha), 3.1670 * np.sin(alpha) ** 2 + 0.4123
+    a = np.where(alpha > np.pi / 2, np.pi - alpha, alpha)
+    sign = np.where(alpha > np.pi / 2, -1.0, 1.0)
+    ad = np.degrees(a)
+    cl = 0.225 + 1.58 * np.sin(np.radians(2.13 * ad - 7.20))
+    cd = 1.92 - 1.55 * np.cos(np.radians(2.04 * ad - 9.82))
+    return sign * cl, cd
+
+
+# ---------------------------------------------------------------------------
+# compiled wing kernel
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
+           axis_frac, out):
+    """Forces on one strip, in B: out (4,3) rows lift, drag, rotational, added mass. Returns p (3,)."""
+    sx = span_sign * R[0, 1]
+    sy = span_sign * R[1, 1]
+    sz = span_sign * R[2, 1]
+    cx, cy, cz = R[0, 2], R[1, 2], R[2, 2]
+    nx, ny, nz = R[0, 0], R[1, 0], R[2, 0]
+    # point on the rotation axis, relative to the body CG
+    qx, qy, qz = r * sx, r * sy, r * sz
+    px, py, pz = hinge[0] + qx, hinge[1] + qy, hinge[2] + qz
+    # velocity relative to the air
+    Vx = v_B[0] + (om_B[1] * pz - om_B[2] * py) + (w_rel[1] * qz - w_rel[2] * qy)
+    Vy = v_B[1] + (om_B[2] * px - om_B[0] * pz) + (w_rel[2] * qx - w_rel[0] * qz)
+    Vz = v_B[2] + (om_B[0] * py - om_B[1] * px) + (w_rel[0] * qy - w_rel[1] * qx)
+    vs = Vx * sx + Vy * sy + Vz * sz
+    Vx -= vs * sx
+    Vy -= vs * sy
+    Vz -= vs * sz
+    U2 = Vx * Vx + Vy * Vy + Vz * Vz
+    for i in range(4):
+        for j in range(3):
+            out[i, j] = 0.0
+    U = math.sqrt(U2)
+    if U > 1e-300:
+        ux, uy, uz = Vx / U, Vy / U, Vz / U
+        ca = ux * cx + uy * cy + uz * cz
+        if ca > 1.0:
+            ca = 1.0
+        elif ca < -1.0:
+            ca = -1.0
+        alpha = math.acos(ca)
+        cl, cd = force_coefficients(alpha, coef_id)
+        q = 0.5 * rho * c * dr * U2
+        lx, ly, lz = cx - ca * ux, cy - ca * uy, cz - ca * uz
+        sa = math.sqrt(lx * lx + ly * ly + lz * lz)
+        if sa > 1e-300:
+            k = q * cl / sa
+            out[0, 0] = k * lx
+            out[0, 1] = k * ly
+            out[0, 2] = k * lz
+        out[1, 0] = -q * cd * ux
+        out[1, 1] = -q * cd * uy
+        out[1, 2] = -q * cd * uz
+        if c_rot != 0.0:
+            oms = (om_B[0] + w_rel[0]) * sx + (om_B[1] + w_rel[1]) * sy + (om_B[2] + w_rel[2]) * sz
+            # side of s x V_c
+            kx = sy * uz - sz * uy
+            ky = sz * ux - sx * uz
+            kz = sx * uy - sy * ux
+            sgn = 1.0 if (kx * nx + ky * ny + kz * nz) >= 0.0 else -1.0
+            fr = c_rot * rho * U * oms * c * c * dr * sgn
+            out[2, 0] = fr * nx
+            out[2, 1] = fr * ny
+            out[2, 2] = fr * nz
+    if added_mass:
+        d = -(0.5 - axis_frac) * c
+        mx, my, mz = qx + d * cx, qy + d * cy, qz + d * cz
+        # a = dw x m + w x (w x m)
+        t1x = w_rel[1] * mz - w_rel[2] * my
+        t1y = w_rel[2] * mx - w_rel[0] * mz
+        t1z = w_rel[0] * my - w_rel[1] * mx
+        ax = dw_rel[1] * mz - dw_rel[2] * my + (w_rel[1] * t1z - w_rel[2] * t1y)
+        ay = dw_rel[2] * mx - dw_rel[0] * mz + (w_rel[2] * t1x - w_rel[0] * t1z)
+        az = dw_rel[0] * my - dw_rel[1] * mx + (w_rel[0] * t1y - w_rel[1] * t1x)
+        an = ax * nx + ay * ny + az * nz
+        fa = -rho * 0.25 * math.pi * c * c * dr * an
+        out[3, 0] = fa * nx
+        out[3, 1] = fa * ny
+        out[3, 2] = fa * nz
+    return px, py, pz
+
+
+@njit(cache=True)
+def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+                F, M):
+    """Total aerodynamic force F (2,3) and moment about the body CG M (2,3), in B, per wing.
+
+    R (2,3,3) R_BW; w_rel, dw_rel (2,3) wing angular velocity/acceleration relative
+    to the body, in B; hinge (2,3) mm; v_B (3,) body velocity relative to the air
+    in B; om_B (3,) body angular velocity in B; r, c, dr (N,) strip geometry.
+    """
+    tmp = np.empty((4, 3))
+    for w in range(2):
+        span_sign = 1.0 if w == 0 else -1.0
+        fx = fy = fz = 0.0
+        mx = my = mz = 0.0
+        for i in range(r.shape[0]):
+            px, py, pz = _strip(R[w], span_sign, hinge[w], w_rel[w], dw_rel[w], v_B, om_B, r[i], c[i], dr[i],
+                                rho, coef_id, c_rot, added_mass, axis_frac, tmp)
+            gx = tmp[0, 0] + tmp[1, 0] + tmp[2, 0] + tmp[3, 0]
+            gy = tmp[0, 1] + tmp[1, 1] + tmp[2, 1] + tmp[3, 1]
+            gz = tmp[0, 2] + tmp[1, 2] + tmp[2, 2] + tmp[3, 2]
+            fx += gx
+            fy += gy
+            fz += gz
+            mx += py * gz - pz * gy
+            my += pz * gx - px * gz
+            mz += px * gy - py * gx
+        F[w, 0], F[w, 1], F[w, 2] = fx, fy, fz
+        M[w, 0], M[w, 1], M[w, 2] = mx, my, mz
+
+
+@njit(cache=True)
+def wing_strip_forces(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+                      Fs, P):
+    """Per-strip breakdown: Fs (2,N,4,3) lift/drag/rotational/added-mass force in B; P (2,N,3) points."""
+    for w in range(2):
+        span_sign = 1.0 if w == 0 else -1.0
+        for i in range(r.shape[0]):
+            px, py, pz = _strip(R[w], span_sign, hinge[w], w_rel[w], dw_rel[w], v_B, om_B, r[i], c[i], dr[i],
+                                rho, coef_id, c_rot, added_mass, axis_frac, Fs[w, i])
+            P[w, i, 0], P[w, i, 1], P[w, i, 2] = px, py, pz
+
+
+# ---------------------------------------------------------------------------
+# numpy reference of the wing model (vectorised over strips)
+# ---------------------------------------------------------------------------
+def wing_strip_forces_reference(R, w_rel, dw_rel, hinge, v_B, om_B, strips: Strips, rho, aero: Aero,
+                                axis_frac=0.3):
+    """Reference implementation: returns (Fs (2,N,4,3), P (2,N,3)) as :func:`wing_strip_forces`."""
+    N = strips.r.size
+    Fs = np.zeros((2, N, 4, 3))
+    P = np.zeros((2, N, 3))
+    for w in range(2):
+        span_sign = 1.0 if w == 0 else -1.0
+        s = span_sign * R[w][:, 1]
+        ch = R[w][:, 2]
+        n = R[w][:, 0]
+        q = strips.r[:, None] * s[None, :]
+        p = hinge[w][None, :] + q
+        V = v_B[None, :] + np.cross(om_B[None, :], p) + np.cross(w_rel[w][None, :], q)
+        V = V - (V @ s)[:, None] * s[None, :]
+        U = np.linalg.norm(V, axis=1)
+        u = V / U[:, None]
+        ca = np.clip(u @ ch, -1.0, 1.0)
+        alpha = np.arccos(ca)
+        cl, cd = force_coefficients_reference(alpha, aero.coefficients)
+        qd = 0.5 * rho * strips.c * strips.dr * U**2
+        lvec = ch[None, :] - ca[:, None] * u
+        sa = np.linalg.norm(lvec, axis=1)
+        Fs[w, :, 0] = (qd * cl / sa)[:, None] * lvec
+        Fs[w, :, 1] = -(qd * cd)[:, None] * u
+        if aero.rotational != 0.0:
+            oms = (om_B + w_rel[w]) @ s
+            sgn = np.where(np.cross(s[None, :], u) @ n >= 0.0, 1.0, -1.0)
+            fr = aero.rotational * rho * U * oms * strips.c**2 * strips.dr * sgn
+            Fs[w, :, 2] = fr[:, None] * n[None, :]
+        if aero.added_mass:
+            m = q + (-(0.5 - axis_frac) * strips.c)[:, None] * ch[None, :]
+            a = np.cross(dw_rel[w][None, :], m) + np.cross(w_rel[w][None, :], np.cross(w_rel[w][None, :], m))
+            fa = -rho * 0.25 * np.pi * strips.c**2 * strips.dr * (a @ n)
+            Fs[w, :, 3] = fa[:, None] * n[None, :]
+        P[w] = p
+    return Fs, P
+
+
+# ---------------------------------------------------------------------------
+# body aerodynamics (paper eqs. 5-7)
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def body_wrench(v_B, eP, eN, rho, S, L, CN, CP, a, b, F, M):
+    """Body drag F (3,) at the CG and aerodynamic moment M (3,) about the CG, in B.
+
+    v_B: body velocity relative to the air, in B; eP, eN: long and normal axes.
+    a, b: (4,) Fourier coefficients of C_M.
+    """
+    vP = v_B[0] * eP[0] + v_B[1] * eP[1] + v_B[2] * eP[2]
+    vN = v_B[0] * eN[0] + v_B[1] * eN[1] + v_B[2] * eN[2]
+    vY = v_B[1]
+    v2 = v_B[0] ** 2 + v_B[1] ** 2 + v_B[2] ** 2
+    v = math.sqrt(v2)
+    k = -0.5 * rho * S * v
+    for i in range(3):
+        vperp = v_B[i] - vP * eP[i]
+        F[i] = k * (CP * vP * eP[i] + CN * vperp)
+        M[i] = 0.0
+    w2 = vN * vN + vY * vY
+    if v2 <= 0.0 or w2 <= 0.0:
+        return
+    cos2 = vN * vN / w2
+    sin2 = vY * vY / w2
+    ap = math.atan2(vN, vP)
+    ay = math.atan2(vY, vP)
+    cmp_ = 0.0
+    cmy = 0.0
+    for kk in range(4):
+        cmp_ += a[kk] * math.sin((kk + 1) * ap) + b[kk] * math.cos((kk + 1) * ap)
+        cmy += a[kk] * math.sin((kk + 1) * ay)
+    q = 0.5 * rho * S * L * v2
+    M[0] = -q * cmy * sin2 * eN[0]
+    M[1] = q * cmp_ * cos2
+    M[2] = -q * cmy * sin2 * eN[2]
+
+
+def body_wrench_reference(v_B, body: Body, rho: float):
+    """Reference version of :func:`body_wrench`: returns (F, M) in B."""
+    v_B = np.asarray(v_B, dtype=float)
+    eP, eN = body.axis_parallel_B, body.axis_normal_B
+    vP, vN, vY = v_B @ eP, v_B @ eN, v_B[1]
+    v = np.linalg.norm(v_B)
+    F = -0.5 * rho * body.area * v * (body.drag_parallel * vP * eP + body.drag_normal * (v_B - vP * eP))
+    M = np.zeros(3)
+    if v > 0 and (vN**2 + vY**2) > 0:
+        k = np.arange(1, 5)
+        ap, ay = math.atan2(vN, vP), math.atan2(vY, vP)
+        cmp_ = np.dot(body.moment_sin, np.sin(k * ap)) + np.dot(body.moment_cos, np.cos(k * ap))
+        cmy = np.dot(body.moment_sin, np.sin(k * ay))
+        q = 0.5 * rho * body.area * body.length * v**2
+        w2 = vN**2 + vY**2
+        M = q * (cmp_ * vN**2 / w2 * np.array([0.0, 1.0, 0.0]) - cmy * vY**2 / w2 * eN)
+    return F, M
+
+
+# ---------------------------------------------------------------------------
+# convenience: packed parameters for the kernels
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AeroArrays:
+    """Everything the compiled kernels need, as plain arrays and scalars."""
+
+    hinge: np.ndarray  # (2,3)
+    r: np.ndarray
+    c: np.ndarray
+    dr: np.ndarray
+    rho: float
+    coef_id: int
+    c_rot: float
+    added_mass: bool
+    axis_frac: float
+    body_on: bool
+    eP: np.ndarray
+    eN: np.ndarray
+    S: float
+    L: float
+    CN: float
+    CP: float
+    cm_a: np.ndarray
+    cm_b: np.ndarray
+
+    @classmethod
+    def of(cls, morph: Morphology, aero: Aero) -> "AeroArrays":
+        st = Strips.of(morph.wing, aero.n_strips)
+        b = morph.body
+        return cls(
+            hinge=np.vstack([b.hinge_left_B, b.hinge_right_B]),
+            r=st.r, c=st.c, dr=st.dr, rho=morph.air.density, coef_id=aero.coef_id,
+            c_rot=float(aero.rotational), added_mass=bool(aero.added_mass),
+            axis_frac=morph.wing.axis_chord_fraction, body_on=bool(aero.body),
+            eP=b.axis_parallel_B, eN=b.axis_normal_B, S=b.area, L=b.length,
+            CN=b.drag_normal, CP=b.drag_parallel,
+            cm_a=np.array(b.moment_sin), cm_b=np.array(b.moment_cos),
+        )

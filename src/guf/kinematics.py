@@ -1,0 +1,398 @@
+"""Wing kinematics: the real-fly baseline wingbeat and its actuation modes.
+
+The baseline is fmech's 7-harmonic Fourier fit of a real fly's stroke,
+deviation and rotation angles as functions of the wing phase p (cycles):
+
+    x(p) = a0 + sum_{k=1..7} a_k cos(2 pi k p) + b_k sin(2 pi k p)
+
+The phase is integrated from the wingbeat frequency, dp/dt = f, so changing f
+never makes a wing jump. Rates and accelerations are analytic. The angles are
+then modulated by the actuation modes of :class:`WingCommand` and multiplied
+by fmech's start-up ramp s(t) = 1 - exp(-(t/tau)^2), tau = 5 ms / sqrt(ln 10).
+
+Joint angles become a wing pose in the body frame through the stroke plane
+(see :mod:`guf.conventions` for the frames):
+
+    R_BW = Ry(chi) Rz(stroke) Rx(deviation) Ry(rotation)
+
+Reading of fmech's table (settled in docs/model.md): positive stroke swings
+the wing backwards; rotation 0 puts the chord along the stroke-plane normal
+("chord_normal", literal reading, mid-stroke angle of attack ~17 deg), or, as
+an option, in the stroke plane ("chord_in_plane", ~73 deg).
+
+Everything inside is mg, mm, ms, rad; command fields carry internal units and
+:meth:`WingCommand.from_edge` takes Hz and degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+from numba import njit
+
+from guf.conventions import MIRROR, deg_to_rad, hz_to_khz, khz_to_hz, rad_to_deg
+
+# ---------------------------------------------------------------------------
+# baseline wingbeat (fmech), degrees: a0, a1..a7, b1..b7
+# ---------------------------------------------------------------------------
+STROKE_DEG = (
+    15.283,
+    (-63.599, 0.024, 0.010, 0.415, 0.078, -0.032, -0.004),
+    (9.882, -3.025, -0.643, -0.419, 0.005, 0.046, 0.003),
+)
+DEVIATION_DEG = (
+    4.566,
+    (-7.264, 6.900, 1.519, 0.605, -0.382, -0.112, -0.044),
+    (-2.490, 0.124, 1.091, 1.219, 0.268, 0.091, -0.026),
+)
+ROTATION_DEG = (
+    1.836,
+    (-14.037, -0.716, 2.207, 3.053, 4.167, 0.164, 0.617),
+    (-72.759, -1.328, -17.877, -0.569, -2.668, 0.265, 0.473),
+)
+N_HARMONICS = 7
+
+ROTATION_READINGS = ("chord_normal", "chord_in_plane")
+
+
+class CommandError(ValueError):
+    """A wing command outside its documented limits."""
+
+
+def _coef_row(spec) -> np.ndarray:
+    a0, a, b = spec
+    return np.deg2rad(np.concatenate([[a0], a, b]))
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Parameters of the wing motion (not its state)."""
+
+    stroke_plane_tilt: float = field(
+        default=0.0,
+        metadata={
+            "unit": "rad",
+            "source": "fmech uses -5 deg (older) or 30 deg (later); guf default chosen in docs/model.md",
+            "doc": "chi: stroke plane rotated about +y_B, positive front down",
+        },
+    )
+    rotation_reading: str = field(
+        default="chord_normal",
+        metadata={"unit": "", "source": "docs/model.md", "doc": "zero of the rotation angle: chord_normal | chord_in_plane"},
+    )
+    ramp_tau: float = field(
+        default=5.0 / math.sqrt(math.log(10.0)),
+        metadata={"unit": "ms", "source": "fmech", "doc": "start-up ramp time constant (90 % at 5 ms)"},
+    )
+
+    def __post_init__(self):
+        if self.rotation_reading not in ROTATION_READINGS:
+            raise ValueError(
+                f"rotation_reading must be one of {ROTATION_READINGS}, got {self.rotation_reading!r}"
+            )
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """(3, 15) Fourier coefficients in rad: rows stroke, deviation, rotation; a0, a1..7, b1..7."""
+        c = np.vstack([_coef_row(STROKE_DEG), _coef_row(DEVIATION_DEG), _coef_row(ROTATION_DEG)])
+        if self.rotation_reading == "chord_in_plane":
+            c[2] *= -1.0
+            c[2, 0] -= math.pi / 2.0
+        return c
+
+
+# ---------------------------------------------------------------------------
+# commands (actuation modes)
+# ---------------------------------------------------------------------------
+#: field -> (lower, upper, internal unit, edge name, edge factor, description)
+COMMAND_LIMITS = {
+    "frequency": (0.150, 0.260, "1/ms", "frequency_hz", 1e3, "wingbeat frequency f (paper's u2)"),
+    "mean_stroke": (
+        math.radians(-20.0), math.radians(20.0), "rad", "mean_stroke_deg", 180.0 / math.pi,
+        "offset added to both stroke angles: the paper's mean stroke angle phi (u1); positive = backwards",
+    ),
+    "amplitude": (-0.3, 0.3, "1", "amplitude", 1.0, "symmetric stroke amplitude: stroke about its mean scaled by (1 + a)"),
+    "amplitude_asym": (
+        -0.1745, 0.1745, "1", "amplitude_asym", 1.0,
+        "left/right stroke amplitude (yaw mode): left scaled by (1 + y), right by (1 - y)",
+    ),
+    "stroke_plane": (
+        math.radians(-30.0), math.radians(30.0), "rad", "stroke_plane_deg", 180.0 / math.pi,
+        "stroke-plane tilt added to the baseline tilt, both wings, positive front down",
+    ),
+    "roll": (
+        math.radians(-20.0), math.radians(20.0), "rad", "roll_deg", 180.0 / math.pi,
+        "differential mode: left stroke plane tilted +r and right -r, rotation offset +r left / -r right",
+    ),
+    "rotation_offset": (
+        math.radians(-20.0), math.radians(20.0), "rad", "rotation_offset_deg", 180.0 / math.pi,
+        "offset added to both wings' rotation angle",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class WingCommand:
+    """A wing command: the actuation modes, in internal units (kHz, rad, 1).
+
+    The paper's two inputs are ``mean_stroke`` (u1, phi) and ``frequency``
+    (u2, f). Construct from edge units with :meth:`from_edge`. Every field is
+    checked against :data:`COMMAND_LIMITS` on construction.
+    """
+
+    frequency: float = 0.200
+    mean_stroke: float = 0.0
+    amplitude: float = 0.0
+    amplitude_asym: float = 0.0
+    stroke_plane: float = 0.0
+    roll: float = 0.0
+    rotation_offset: float = 0.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            lo, hi, unit, edge, k, _ = COMMAND_LIMITS[f.name]
+            if not np.isfinite(v):
+                raise CommandError(f"wing command {f.name} is not a finite number ({v!r})")
+            if not (lo - 1e-12 <= v <= hi + 1e-12):
+                raise CommandError(
+                    f"wing command {edge}={v * k:.6g} is outside its limits "
+                    f"[{lo * k:.6g}, {hi * k:.6g}]"
+                )
+
+    @classmethod
+    def from_edge(cls, frequency_hz: float = 200.0, mean_stroke_deg: float = 0.0, amplitude: float = 0.0,
+                  amplitude_asym: float = 0.0, stroke_plane_deg: float = 0.0, roll_deg: float = 0.0,
+                  rotation_offset_deg: float = 0.0) -> "WingCommand":
+        return cls(
+            frequency=hz_to_khz(frequency_hz),
+            mean_stroke=deg_to_rad(mean_stroke_deg),
+            amplitude=amplitude,
+            amplitude_asym=amplitude_asym,
+            stroke_plane=deg_to_rad(stroke_plane_deg),
+            roll=deg_to_rad(roll_deg),
+            rotation_offset=deg_to_rad(rotation_offset_deg),
+        )
+
+    def to_edge(self) -> dict:
+        return {COMMAND_LIMITS[f.name][3]: getattr(self, f.name) * COMMAND_LIMITS[f.name][4] for f in fields(self)}
+
+    @property
+    def frequency_hz(self) -> float:
+        return khz_to_hz(self.frequency)
+
+    @property
+    def mean_stroke_deg(self) -> float:
+        return rad_to_deg(self.mean_stroke)
+
+    def as_array(self) -> np.ndarray:
+        """The 7-vector the compiled kernels take (order of the fields)."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+
+    def replace(self, **kw) -> "WingCommand":
+        return replace(self, **kw)
+
+
+COMMAND_FIELDS = tuple(f.name for f in fields(WingCommand))
+
+
+# ---------------------------------------------------------------------------
+# compiled kernels (plain arrays)
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def fourier_eval(c, p):
+    """Value, d/dp and d2/dp2 of one Fourier series (15 coefficients) at phase p (cycles)."""
+    x = c[0]
+    dx = 0.0
+    ddx = 0.0
+    for k in range(1, N_HARMONICS + 1):
+        w = 2.0 * math.pi * k
+        ck = math.cos(w * p)
+        sk = math.sin(w * p)
+        a = c[k]
+        b = c[N_HARMONICS + k]
+        x += a * ck + b * sk
+        dx += w * (-a * sk + b * ck)
+        ddx += -w * w * (a * ck + b * sk)
+    return x, dx, ddx
+
+
+@njit(cache=True)
+def ramp(t, tau):
+    """Start-up ramp s(t) = 1 - exp(-(t/tau)^2) and its first two derivatives; s = 1 if tau <= 0."""
+    if tau <= 0.0:
+        return 1.0, 0.0, 0.0
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    e = math.exp(-(t / tau) ** 2)
+    return 1.0 - e, 2.0 * t / tau**2 * e, (2.0 / tau**2 - 4.0 * t * t / tau**4) * e
+
+
+@njit(cache=True)
+def joint_angles(coef, phase, t, tau, cmd, side, tilt0, out):
+    """Joint angles of one wing with first and second time derivatives.
+
+    coef: (3, 15) Fourier coefficients (rad); phase: wing phase (cycles);
+    t: time since start (ms) for the ramp (tau <= 0 disables it);
+    cmd: 7-vector (see WingCommand); side: +1 left, -1 right; tilt0: baseline
+    stroke-plane tilt (rad).
+    out: (10,) filled with stroke, dstroke, ddstroke, deviation, ..., rotation,
+    ..., and the wing's stroke-plane tilt chi (rad, constant in time).
+    """
+    f = cmd[0]
+    s, ds, dds = ramp(t, tau)
+    # stroke: mean a0 kept, oscillation scaled by the amplitude modes, offset added
+    x, dx, ddx = fourier_eval(coef[0], phase)
+    k = 1.0 + cmd[2] + side * cmd[3]
+    a = coef[0, 0] + k * (x - coef[0, 0]) + cmd[1]
+    da = k * dx
+    dda = k * ddx
+    out[0] = s * a
+    out[1] = ds * a + s * da * f
+    out[2] = dds * a + 2.0 * ds * da * f + s * dda * f * f
+    # deviation
+    x, dx, ddx = fourier_eval(coef[1], phase)
+    out[3] = s * x
+    out[4] = ds * x + s * dx * f
+    out[5] = dds * x + 2.0 * ds * dx * f + s * ddx * f * f
+    # rotation
+    x, dx, ddx = fourier_eval(coef[2], phase)
+    a = x + cmd[6] + side * cmd[5]
+    out[6] = s * a
+    out[7] = ds * a + s * dx * f
+    out[8] = dds * a + 2.0 * ds * dx * f + s * ddx * f * f
+    out[9] = tilt0 + cmd[4] + side * cmd[5]
+
+
+@njit(cache=True)
+def pose_from_angles(ang, R, w, dw):
+    """Left-wing pose in B from joint angles (output of joint_angles).
+
+    R: (3,3) R_BW; w: (3,) angular velocity of the wing relative to the body,
+    in B (rad/ms); dw: (3,) its time derivative in B (rad/ms^2).
+    """
+    phi, dphi, ddphi = ang[0], ang[1], ang[2]
+    th, dth, ddth = ang[3], ang[4], ang[5]
+    psi, dpsi, ddpsi = ang[6], ang[7], ang[8]
+    chi = ang[9]
+    cp, sp = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(th), math.sin(th)
+    cs, ss = math.cos(psi), math.sin(psi)
+    cc, sc = math.cos(chi), math.sin(chi)
+    # R_SW = Rz(phi) Rx(th) Ry(psi)
+    r00 = cp * cs - sp * st * ss
+    r01 = -sp * ct
+    r02 = cp * ss + sp * st * cs
+    r10 = sp * cs + cp * st * ss
+    r11 = cp * ct
+    r12 = sp * ss - cp * st * cs
+    r20 = -ct * ss
+    r21 = st
+    r22 = ct * cs
+    # R_BW = Ry(chi) R_SW
+    R[0, 0] = cc * r00 + sc * r20
+    R[0, 1] = cc * r01 + sc * r21
+    R[0, 2] = cc * r02 + sc * r22
+    R[1, 0] = r10
+    R[1, 1] = r11
+    R[1, 2] = r12
+    R[2, 0] = -sc * r00 + cc * r20
+    R[2, 1] = -sc * r01 + cc * r21
+    R[2, 2] = -sc * r02 + cc * r22
+    # angular velocity in S: dphi ez + dth a1 + dpsi a2
+    a1x, a1y = cp, sp
+    a2x, a2y, a2z = -sp * ct, cp * ct, st
+    wx = dth * a1x + dpsi * a2x
+    wy = dth * a1y + dpsi * a2y
+    wz = dphi + dpsi * a2z
+    # derivatives of the axes: da1 = dphi ez x a1; da2 = (dphi ez + dth a1) x a2
+    da1x, da1y = -dphi * sp, dphi * cp
+    ox, oy, oz = dth * a1x, dth * a1y, dphi
+    da2x = oy * a2z - oz * a2y
+    da2y = oz * a2x - ox * a2z
+    da2z = ox * a2y - oy * a2x
+    ax = ddth * a1x + dth * da1x + ddpsi * a2x + dpsi * da2x
+    ay = ddth * a1y + dth * da1y + ddpsi * a2y + dpsi * da2y
+    az = ddphi + ddpsi * a2z + dpsi * da2z
+    w[0] = cc * wx + sc * wz
+    w[1] = wy
+    w[2] = -sc * wx + cc * wz
+    dw[0] = cc * ax + sc * az
+    dw[1] = ay
+    dw[2] = -sc * ax + cc * az
+
+
+@njit(cache=True)
+def wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang):
+    """Poses of both wings in B. R: (2,3,3), w, dw: (2,3), ang: (2,10) work/output.
+
+    Index 0 is the left wing, 1 the right (the mirror image of a left wing
+    driven by the right wing's own joint angles).
+    """
+    joint_angles(coef, phase, t, tau, cmd, 1.0, tilt0, ang[0])
+    pose_from_angles(ang[0], R[0], w[0], dw[0])
+    joint_angles(coef, phase, t, tau, cmd, -1.0, tilt0, ang[1])
+    pose_from_angles(ang[1], R[1], w[1], dw[1])
+    # mirror: R -> M R M, axial vectors w -> -M w
+    for i in range(3):
+        for j in range(3):
+            sgn = 1.0
+            if i == 1:
+                sgn = -sgn
+            if j == 1:
+                sgn = -sgn
+            R[1, i, j] *= sgn
+    w[1, 0] = -w[1, 0]
+    w[1, 2] = -w[1, 2]
+    dw[1, 0] = -dw[1, 0]
+    dw[1, 2] = -dw[1, 2]
+
+
+# ---------------------------------------------------------------------------
+# Python API
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WingPoses:
+    """Both wings' pose at one instant (index 0 left, 1 right).
+
+    R_BW: (2,3,3) wing-to-body rotations; omega_B: (2,3) wing angular
+    velocity relative to the body, in B (rad/ms); domega_B: (2,3) its rate
+    (rad/ms^2); angles: (2,10) stroke, rate, accel, deviation, ..., rotation,
+    ..., tilt (rad, rad/ms, rad/ms^2).
+    """
+
+    R_BW: np.ndarray
+    omega_B: np.ndarray
+    domega_B: np.ndarray
+    angles: np.ndarray
+
+
+def wing_poses_at(kin: Kinematics, phase: float, command: WingCommand, t: float | None = None) -> WingPoses:
+    """Wing poses at wing phase ``phase`` (cycles) under ``command``.
+
+    ``t`` is the time since the start of flapping (ms) for the start-up ramp;
+    ``None`` means steady flapping (no ramp).
+    """
+    R = np.zeros((2, 3, 3))
+    w = np.zeros((2, 3))
+    dw = np.zeros((2, 3))
+    ang = np.zeros((2, 10))
+    tau = kin.ramp_tau if t is not None else 0.0
+    wing_poses(kin.coefficients, float(phase), float(t or 0.0), tau, command.as_array(),
+               kin.stroke_plane_tilt, R, w, dw, ang)
+    return WingPoses(R, w, dw, ang)
+
+
+def baseline_angles(kin: Kinematics, phase) -> np.ndarray:
+    """Baseline stroke, deviation and rotation (rad) at phases ``phase``: shape (3, n)."""
+    p = np.atleast_1d(np.asarray(phase, dtype=float))
+    c = kin.coefficients
+    k = np.arange(1, N_HARMONICS + 1)
+    arg = 2 * np.pi * np.outer(p, k)
+    return (c[:, :1] + c[:, 1:8] @ np.cos(arg).T + c[:, 8:] @ np.sin(arg).T)
+
+
+def mirror_matrix() -> np.ndarray:
+    return MIRROR.copy()

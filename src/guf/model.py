@@ -1,0 +1,222 @@
+"""The fly model: morphology, wing kinematics and aerodynamics together.
+
+:class:`FlyModel` holds parameters only (no state). The functions here give the
+instantaneous aerodynamic wrench on the fly and its wingbeat average at a fixed
+body state, the building block of the force report, the hover trim and the
+stroke-averaged design model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from numba import njit
+
+from guf.aero import Aero, AeroArrays, body_wrench, wing_wrench, wing_strip_forces
+from guf.conventions import G_MM_MS2, quat_to_matrix, rot_y
+from guf.kinematics import Kinematics, WingCommand, wing_poses
+from guf.morphology import Morphology, as_dict
+
+
+@dataclass(frozen=True)
+class FlyModel:
+    """Parameters of the whole fly. Build variants with ``dataclasses.replace``."""
+
+    morphology: Morphology = field(default_factory=Morphology)
+    kinematics: Kinematics = field(default_factory=Kinematics)
+    aero: Aero = field(default_factory=Aero)
+
+    @cached_property
+    def arrays(self) -> AeroArrays:
+        return AeroArrays.of(self.morphology, self.aero)
+
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        return self.kinematics.coefficients
+
+    @property
+    def weight(self) -> float:
+        return self.morphology.weight
+
+    def config(self) -> dict:
+        """Every parameter, as a plain dict (for result files and cache keys)."""
+        return {"morphology": as_dict(self.morphology), "kinematics": as_dict(self.kinematics), "aero": as_dict(self.aero)}
+
+    def fingerprint(self) -> str:
+        """Hash of every parameter (sha256 of the canonical JSON of :meth:`config`)."""
+        blob = json.dumps(self.config(), sort_keys=True, default=float).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+
+# ---------------------------------------------------------------------------
+# compiled wingbeat average at a fixed body state
+# ---------------------------------------------------------------------------
+@njit(cache=True)
+def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_left, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
+              axis_frac, F_out, M_out, cg_out):
+    R = np.zeros((2, 3, 3))
+    w = np.zeros((2, 3))
+    dw = np.zeros((2, 3))
+    ang = np.zeros((2, 10))
+    F = np.zeros((2, 3))
+    M = np.zeros((2, 3))
+    for k in range(3):
+        for s in range(2):
+            F_out[s, k] = 0.0
+            M_out[s, k] = 0.0
+            cg_out[s, k] = 0.0
+    for i in range(n_phase):
+        p = i / n_phase
+        wing_poses(coef, p, 0.0, 0.0, cmd, tilt0, R, w, dw, ang)
+        wing_wrench(R, w, dw, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M)
+        for s in range(2):
+            ys = 1.0 if s == 0 else -1.0
+            for k in range(3):
+                F_out[s, k] += F[s, k]
+                M_out[s, k] += M[s, k]
+                cg_out[s, k] += hinge[s, k] + R[s, k, 0] * cg_left[0] + R[s, k, 1] * cg_left[1] * ys + R[s, k, 2] * cg_left[2]
+    for s in range(2):
+        for k in range(3):
+            F_out[s, k] /= n_phase
+            M_out[s, k] /= n_phase
+            cg_out[s, k] /= n_phase
+
+
+@dataclass(frozen=True)
+class AveragedWrench:
+    """Wingbeat-averaged force and moment on the fly at a fixed body state.
+
+    Forces in mg*mm/ms^2 (= mN), moments about the body CG in mg*mm^2/ms^2
+    (= uN*m). ``*_B`` in the body frame, ``*_W`` in the world frame. Parts:
+    left wing, right wing, body aerodynamics and gravity (the whole fly's
+    weight at the body CG and the wings' weight at their mean CG).
+    """
+
+    force_left_B: np.ndarray
+    force_right_B: np.ndarray
+    force_body_B: np.ndarray
+    force_gravity_B: np.ndarray
+    moment_left_B: np.ndarray
+    moment_right_B: np.ndarray
+    moment_body_B: np.ndarray
+    moment_gravity_B: np.ndarray
+    R_WB: np.ndarray
+    weight: float
+
+    @property
+    def force_aero_B(self) -> np.ndarray:
+        return self.force_left_B + self.force_right_B + self.force_body_B
+
+    @property
+    def moment_aero_B(self) -> np.ndarray:
+        return self.moment_left_B + self.moment_right_B + self.moment_body_B
+
+    @property
+    def force_net_B(self) -> np.ndarray:
+        return self.force_aero_B + self.force_gravity_B
+
+    @property
+    def moment_net_B(self) -> np.ndarray:
+        return self.moment_aero_B + self.moment_gravity_B
+
+    def world(self, v: np.ndarray) -> np.ndarray:
+        return self.R_WB @ v
+
+    @property
+    def force_net_W(self) -> np.ndarray:
+        return self.world(self.force_net_B)
+
+    @property
+    def moment_net_W(self) -> np.ndarray:
+        return self.world(self.moment_net_B)
+
+    def to_dict(self) -> dict:
+        parts = {}
+        for name in ("left", "right", "body", "gravity"):
+            fB = getattr(self, f"force_{name}_B")
+            mB = getattr(self, f"moment_{name}_B")
+            parts[name if name != "body" else "body_aero"] = {
+                "force_body_frame": fB.tolist(),
+                "force_world_frame": self.world(fB).tolist(),
+                "moment_body_frame": mB.tolist(),
+                "moment_world_frame": self.world(mB).tolist(),
+            }
+        parts["total_aero"] = {
+            "force_body_frame": self.force_aero_B.tolist(),
+            "force_world_frame": self.world(self.force_aero_B).tolist(),
+            "moment_body_frame": self.moment_aero_B.tolist(),
+            "moment_world_frame": self.world(self.moment_aero_B).tolist(),
+        }
+        parts["net_with_gravity"] = {
+            "force_body_frame": self.force_net_B.tolist(),
+            "force_world_frame": self.force_net_W.tolist(),
+            "moment_body_frame": self.moment_net_B.tolist(),
+            "moment_world_frame": self.moment_net_W.tolist(),
+        }
+        return parts
+
+
+def body_frame_velocity(R_WB: np.ndarray, v_W: np.ndarray, wind_W: np.ndarray | None = None) -> np.ndarray:
+    """Body velocity relative to the air, in B (mm/ms)."""
+    rel = np.asarray(v_W, dtype=float) - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float))
+    return R_WB.T @ rel
+
+
+def averaged_wrench(model: FlyModel, command: WingCommand, v_W=(0.0, 0.0, 0.0), theta: float = 0.0,
+                    omega_B=(0.0, 0.0, 0.0), q_WB: np.ndarray | None = None, n_phase: int = 200,
+                    gravity: bool = True) -> AveragedWrench:
+    """Wingbeat-averaged wrench at a fixed body state (steady flapping, no ramp).
+
+    v_W: body velocity in the world frame (mm/ms); theta: pitch (rad, positive
+    nose down), used when ``q_WB`` (scalar-first attitude quaternion) is not
+    given; omega_B: body angular velocity in B (rad/ms). The average is the
+    mean over ``n_phase`` equally spaced wing phases, spectrally accurate for
+    the periodic integrand.
+    """
+    R_WB = quat_to_matrix(np.asarray(q_WB, float)) if q_WB is not None else rot_y(theta)
+    v_B = body_frame_velocity(R_WB, v_W)
+    om_B = np.asarray(omega_B, dtype=float)
+    a = model.arrays
+    F = np.zeros((2, 3))
+    M = np.zeros((2, 3))
+    cg = np.zeros((2, 3))
+    _averaged(model.coefficients, command.as_array(), model.kinematics.stroke_plane_tilt, int(n_phase), a.hinge,
+              np.array(model.morphology.wing.cg_W), v_B, om_B, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot,
+              a.added_mass, a.axis_frac, F, M, cg)
+    Fb = np.zeros(3)
+    Mb = np.zeros(3)
+    if a.body_on:
+        body_wrench(v_B, a.eP, a.eN, a.rho, a.S, a.L, a.CN, a.CP, a.cm_a, a.cm_b, Fb, Mb)
+    morph = model.morphology
+    g_B = R_WB.T @ np.array([0.0, 0.0, -G_MM_MS2])
+    Fg = morph.total_mass * g_B if gravity else np.zeros(3)
+    Mg = morph.wing.mass * (np.cross(cg[0], g_B) + np.cross(cg[1], g_B)) if gravity else np.zeros(3)
+    return AveragedWrench(F[0], F[1], Fb, Fg, M[0], M[1], Mb, Mg, R_WB, morph.weight)
+
+
+def instantaneous_strip_forces(model: FlyModel, phase: float, command: WingCommand, v_B=(0.0, 0.0, 0.0),
+                               omega_B=(0.0, 0.0, 0.0)):
+    """Per-strip forces at one wing phase: (Fs (2,N,4,3), P (2,N,3)).
+
+    Fs[w, i, k] is the force on strip i of wing w (0 left, 1 right) in B, for
+    k = lift, drag, rotational, added mass; P the strips' points of action
+    relative to the body CG (mm).
+    """
+    R = np.zeros((2, 3, 3))
+    w = np.zeros((2, 3))
+    dw = np.zeros((2, 3))
+    ang = np.zeros((2, 10))
+    wing_poses(model.coefficients, float(phase), 0.0, 0.0, command.as_array(), model.kinematics.stroke_plane_tilt,
+               R, w, dw, ang)
+    a = model.arrays
+    N = a.r.size
+    Fs = np.zeros((2, N, 4, 3))
+    P = np.zeros((2, N, 3))
+    wing_strip_forces(R, w, dw, a.hinge, np.asarray(v_B, float), np.asarray(omega_B, float), a.r, a.c, a.dr, a.rho,
+                      a.coef_id, a.c_rot, a.added_mass, a.axis_frac, Fs, P)
+    return Fs, P
