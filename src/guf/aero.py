@@ -38,13 +38,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from guf.errors import GufError
 from guf.morphology import Body, Morphology, Wing
 
 COEFFICIENT_SETS = ("fmech", "dickinson1999")
 _COEF_ID = {"fmech": 0, "dickinson1999": 1}
 
 
-class AeroError(ValueError):
+class AeroError(GufError):
     pass
 
 

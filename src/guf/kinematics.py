@@ -32,7 +32,8 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 from numba import njit
 
-from guf.conventions import MIRROR, deg_to_rad, hz_to_khz, khz_to_hz, rad_to_deg
+from guf.errors import GufError
+from guf.conventions import MIRROR, deg_to_rad, hz_to_khz, khz_to_hz, rad_to_deg, rot_x, rot_y, rot_z
 
 # ---------------------------------------------------------------------------
 # baseline wingbeat (fmech), degrees: a0, a1..a7, b1..b7
@@ -57,7 +58,7 @@ N_HARMONICS = 7
 ROTATION_READINGS = ("chord_normal", "chord_in_plane")
 
 
-class CommandError(ValueError):
+class CommandError(GufError):
     """A wing command outside its documented limits."""
 
 
@@ -71,10 +72,10 @@ class Kinematics:
     """Parameters of the wing motion (not its state)."""
 
     stroke_plane_tilt: float = field(
-        default=0.0,
+        default=math.radians(-5.0),
         metadata={
             "unit": "rad",
-            "source": "fmech uses -5 deg (older) or 30 deg (later); guf default chosen in docs/model.md",
+            "source": "fmech's older setting, -5 deg from horizontal (docs/model.md: it gives the paper's hover pitch)",
             "doc": "chi: stroke plane rotated about +y_B, positive front down",
         },
     )
@@ -394,5 +395,71 @@ def baseline_angles(kin: Kinematics, phase) -> np.ndarray:
     return (c[:, :1] + c[:, 1:8] @ np.cos(arg).T + c[:, 8:] @ np.sin(arg).T)
 
 
-def mirror_matrix() -> np.ndarray:
-    return MIRROR.copy()
+def joint_angles_reference(kin: Kinematics, phase: float, command: WingCommand, side: int,
+                           t: float | None = None) -> np.ndarray:
+    """Numpy reference of :func:`joint_angles` (same (10,) layout)."""
+    c = kin.coefficients
+    k = np.arange(1, N_HARMONICS + 1)
+    w = 2 * np.pi * k
+    cs, sn = np.cos(w * phase), np.sin(w * phase)
+    series = []
+    for row in c:
+        a, b = row[1:8], row[8:]
+        series.append((row[0] + a @ cs + b @ sn, w @ (-a * sn + b * cs), -(w**2) @ (a * cs + b * sn)))
+    f = command.frequency
+    if t is None:
+        s, ds, dds = 1.0, 0.0, 0.0
+    elif t <= 0.0:
+        s, ds, dds = 0.0, 0.0, 0.0
+    else:
+        tau = kin.ramp_tau
+        e = np.exp(-((t / tau) ** 2))
+        s, ds, dds = 1 - e, 2 * t / tau**2 * e, (2 / tau**2 - 4 * t**2 / tau**4) * e
+    gain = 1.0 + command.amplitude + side * command.amplitude_asym
+    (x, dx, ddx), (d, dd, ddd), (r, dr, ddr) = series
+    base = (
+        (c[0, 0] + gain * (x - c[0, 0]) + command.mean_stroke, gain * dx, gain * ddx),
+        (d, dd, ddd),
+        (r + command.rotation_offset + side * command.roll, dr, ddr),
+    )
+    out = np.zeros(10)
+    for i, (a, da, dda) in enumerate(base):
+        out[3 * i] = s * a
+        out[3 * i + 1] = ds * a + s * da * f
+        out[3 * i + 2] = dds * a + 2 * ds * da * f + s * dda * f * f
+    out[9] = kin.stroke_plane_tilt + command.stroke_plane + side * command.roll
+    return out
+
+
+def pose_reference(ang: np.ndarray):
+    """Numpy reference of :func:`pose_from_angles`: (R_BW, omega_B, domega_B) of a left wing.
+
+    Built from the elementary rotations: omega_S = dphi e_z + dth Rz e_x + dpsi Rz Rx e_y,
+    differentiated with the product rule.
+    """
+    phi, dphi, ddphi, th, dth, ddth, psi, dpsi, ddpsi, chi = ang
+    Rc, Rz, Rx, Ry = rot_y(chi), rot_z(phi), rot_x(th), rot_y(psi)
+    ex, ey, ez = np.eye(3)
+    R = Rc @ Rz @ Rx @ Ry
+    a1 = Rz @ ex
+    a2 = Rz @ Rx @ ey
+    om = dphi * ez + dth * a1 + dpsi * a2
+    da1 = np.cross(dphi * ez, a1)
+    da2 = np.cross(dphi * ez + dth * a1, a2)
+    dom = ddphi * ez + ddth * a1 + dth * da1 + ddpsi * a2 + dpsi * da2
+    return R, Rc @ om, Rc @ dom
+
+
+def wing_poses_reference(kin: Kinematics, phase: float, command: WingCommand, t: float | None = None) -> WingPoses:
+    """Numpy reference of :func:`wing_poses_at`."""
+    R = np.zeros((2, 3, 3))
+    w = np.zeros((2, 3))
+    dw = np.zeros((2, 3))
+    ang = np.zeros((2, 10))
+    for i, side in enumerate((1, -1)):
+        ang[i] = joint_angles_reference(kin, phase, command, side, t)
+        Ri, wi, dwi = pose_reference(ang[i])
+        if side < 0:
+            Ri, wi, dwi = MIRROR @ Ri @ MIRROR, -MIRROR @ wi, -MIRROR @ dwi
+        R[i], w[i], dw[i] = Ri, wi, dwi
+    return WingPoses(R, w, dw, ang)

@@ -17,9 +17,10 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from guf.aero import Aero, AeroArrays, body_wrench, wing_wrench, wing_strip_forces
+from guf.aero import (Aero, AeroArrays, Strips, body_wrench, body_wrench_reference, wing_strip_forces,
+                      wing_strip_forces_reference, wing_wrench)
 from guf.conventions import G_MM_MS2, quat_to_matrix, rot_y
-from guf.kinematics import Kinematics, WingCommand, wing_poses
+from guf.kinematics import Kinematics, WingCommand, wing_poses, wing_poses_reference
 from guf.morphology import Morphology, as_dict
 
 
@@ -220,3 +221,36 @@ def instantaneous_strip_forces(model: FlyModel, phase: float, command: WingComma
     wing_strip_forces(R, w, dw, a.hinge, np.asarray(v_B, float), np.asarray(omega_B, float), a.r, a.c, a.dr, a.rho,
                       a.coef_id, a.c_rot, a.added_mass, a.axis_frac, Fs, P)
     return Fs, P
+
+
+def averaged_wrench_reference(model: FlyModel, command: WingCommand, v_W=(0.0, 0.0, 0.0), theta: float = 0.0,
+                              omega_B=(0.0, 0.0, 0.0), n_phase: int = 200) -> AveragedWrench:
+    """Plain numpy reference of :func:`averaged_wrench` (gravity included), for tests and benchmarks."""
+    R_WB = rot_y(theta)
+    v_B = body_frame_velocity(R_WB, v_W)
+    om_B = np.asarray(omega_B, dtype=float)
+    morph = model.morphology
+    strips = Strips.of(morph.wing, model.aero.n_strips)
+    hinge = np.vstack([morph.body.hinge_left_B, morph.body.hinge_right_B])
+    cgW = np.array(morph.wing.cg_W)
+    F = np.zeros((2, 3))
+    M = np.zeros((2, 3))
+    cg = np.zeros((2, 3))
+    for i in range(n_phase):
+        poses = wing_poses_reference(model.kinematics, i / n_phase, command)
+        Fs, P = wing_strip_forces_reference(poses.R_BW, poses.omega_B, poses.domega_B, hinge, v_B, om_B, strips,
+                                            morph.air.density, model.aero, morph.wing.axis_chord_fraction)
+        Ft = Fs.sum(axis=2)
+        F += Ft.sum(axis=1)
+        M += np.cross(P, Ft).sum(axis=1)
+        cg[0] += hinge[0] + poses.R_BW[0] @ cgW
+        cg[1] += hinge[1] + poses.R_BW[1] @ (cgW * np.array([1.0, -1.0, 1.0]))
+    F /= n_phase
+    M /= n_phase
+    cg /= n_phase
+    Fb, Mb = (body_wrench_reference(v_B, morph.body, morph.air.density) if model.aero.body
+              else (np.zeros(3), np.zeros(3)))
+    g_B = R_WB.T @ np.array([0.0, 0.0, -G_MM_MS2])
+    Fg = morph.total_mass * g_B
+    Mg = morph.wing.mass * (np.cross(cg[0], g_B) + np.cross(cg[1], g_B))
+    return AveragedWrench(F[0], F[1], Fb, Fg, M[0], M[1], Mb, Mg, R_WB, morph.weight)

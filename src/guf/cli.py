@@ -1,0 +1,127 @@
+"""The ``guf`` command line: a thin layer over the library (every command is a library call).
+
+Built on click. Errors on bad input exit non-zero (2) with a one-line reason on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import click
+
+from guf._version import __version__
+from guf.errors import GufError
+
+COEF_SETS = click.Choice(["fmech", "dickinson1999"])
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="guf", message="%(prog)s %(version)s")
+def app():
+    """guf: closed-loop fruit-fly flight on a re-implementation of the Grand Unified Fly
+    (Epstein et al., ACC 2007). Units at this edge: Hz, degrees, m/s, ms, mm."""
+
+
+@app.group()
+def report():
+    """Reports that write data and figures to a folder."""
+
+
+def _model(coefficients: str, strips: int, rotational: float = 0.75, added_mass: bool = False):
+    from guf.aero import Aero
+    from guf.model import FlyModel
+
+    return FlyModel(aero=Aero(n_strips=strips, coefficients=coefficients, rotational=rotational,
+                              added_mass=added_mass))
+
+
+@app.command()
+@click.option("--frequency-hz", type=float, default=220.0, show_default=True, help="Wingbeat frequency f (Hz).")
+@click.option("--mean-stroke-deg", type=float, default=0.0, show_default=True,
+              help="Mean stroke angle offset (deg, positive = backwards).")
+@click.option("--speed-m-s", type=float, default=0.0, show_default=True, help="Forward body speed, world frame (m/s).")
+@click.option("--vertical-speed-m-s", type=float, default=0.0, show_default=True, help="Vertical body speed, up positive (m/s).")
+@click.option("--pitch-deg", type=float, default=0.0, show_default=True, help="Body pitch (deg, positive nose down).")
+@click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True, help="Force-coefficient set of the wings.")
+@click.option("--strips", type=click.IntRange(1, 1000), default=20, show_default=True, help="Blade elements per wing.")
+@click.option("--phases", type=click.IntRange(8, 100000), default=200, show_default=True,
+              help="Wing phases averaged over one wingbeat.")
+@click.option("--added-mass/--no-added-mass", default=False, show_default=True, help="Include the added-mass force.")
+@click.option("--hover", is_flag=True, help="Solve for the hover trim of the full model instead.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_deg, coefficients, strips, phases,
+           added_mass, hover, as_json):
+    """Wingbeat-averaged force and moment on the fly (left wing, right wing, body), or the hover trim."""
+    from guf.forces import force_report, hover_trim
+    from guf.kinematics import WingCommand
+
+    model = _model(coefficients, strips, added_mass=added_mass)
+    if hover:
+        trim = hover_trim(model, n_phase=phases)
+        d = trim.to_dict()
+        out = {"guf_version": __version__, "coefficients": coefficients, "hover_trim": d,
+               "weight": model.weight, "units": {"weight": "mN", "force": "mN", "moment": "uN*m",
+                                                 "frequency": "Hz", "angles": "deg"}}
+        if trim.found:
+            out["forces"] = force_report(model, trim.command, pitch_deg=d["pitch_deg"], n_phase=phases)
+        if as_json:
+            click.echo(json.dumps(out, indent=2))
+        else:
+            click.echo(d["message"])
+            click.echo(f"  frequency   {d['frequency_hz']:.3f} Hz\n  mean stroke {d['mean_stroke_deg']:.3f} deg\n"
+                       f"  pitch       {d['pitch_deg']:.3f} deg\n  |net force| {d['force_residual_norm_over_weight']:.2e} W")
+        if not trim.found:
+            sys.exit(1)
+        return
+    cmd = WingCommand.from_edge(frequency_hz=frequency_hz, mean_stroke_deg=mean_stroke_deg)
+    rep = force_report(model, cmd, speed_m_s=speed_m_s, vertical_speed_m_s=vertical_speed_m_s, pitch_deg=pitch_deg,
+                       n_phase=phases)
+    if as_json:
+        click.echo(json.dumps(rep, indent=2))
+        return
+    click.echo(f"weight {rep['weight']:.6f} mN; mean vertical force / weight {rep['vertical_force_over_weight']:.4f}")
+    click.echo(f"{'part':<18}{'Fx_W':>11}{'Fy_W':>11}{'Fz_W':>11}{'My_B':>11}   (mN, uN*m)")
+    for part, d in rep["parts"].items():
+        F, M = d["force_world_frame"], d["moment_body_frame"]
+        click.echo(f"{part:<18}{F[0]:>11.5f}{F[1]:>11.5f}{F[2]:>11.5f}{M[1]:>11.6f}")
+
+
+@report.command("forces")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("results/forces"), show_default=True,
+              help="Output folder.")
+@click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True, help="Default coefficient set.")
+def report_forces(out, coefficients):
+    """Hover trims for both coefficient sets, force breakdowns and figures."""
+    from guf.report import forces_report
+
+    s = forces_report(out, model=_model(coefficients, 20))
+    for cs, d in s["coefficient_sets"].items():
+        h = d["hover_trim"]
+        click.echo(f"{cs:>14}: {h['message']}; f = {h['frequency_hz']:.2f} Hz, mean stroke {h['mean_stroke_deg']:.2f} deg, "
+                   f"pitch {h['pitch_deg']:.2f} deg")
+    click.echo(f"wrote {out}/")
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Entry point of the console script: one-line errors, non-zero exit codes."""
+    try:
+        rv = app.main(args=argv, prog_name="guf", standalone_mode=False)
+    except click.exceptions.Exit as e:
+        sys.exit(e.exit_code)
+    except click.exceptions.Abort:
+        click.echo("guf: aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as e:
+        click.echo(f"guf: error: {e.format_message()}", err=True)
+        sys.exit(e.exit_code or 2)
+    except GufError as e:
+        click.echo(f"guf: error: {e}", err=True)
+        sys.exit(2)
+    sys.exit(rv if isinstance(rv, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

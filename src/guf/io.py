@@ -1,0 +1,51 @@
+"""Result files: atomic writes, so an interrupted run never leaves a half-written file."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def _atomic(path: Path, write) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path, text: str) -> Path:
+    def w(tmp):
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    return _atomic(path, w)
+
+
+def atomic_write_json(path, obj) -> Path:
+    return atomic_write_text(path, json.dumps(obj, indent=2, default=float))
+
+
+def atomic_write_netcdf(path, ds) -> Path:
+    """Write an xarray Dataset to netCDF4 atomically."""
+    return _atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+
+
+def atomic_savefig(path, fig, **kw) -> Path:
+    suffix = Path(path).suffix or ".png"
+
+    def w(tmp):
+        fig.savefig(tmp, format=suffix.lstrip("."), **kw)
+
+    return _atomic(path, w)

@@ -1,0 +1,110 @@
+"""Figures in a paper-ready style (matplotlib, Agg backend, vector-friendly)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+STYLE = {
+    "figure.dpi": 150,
+    "savefig.dpi": 200,
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.linewidth": 1.2,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+}
+
+
+def figure(nrows=1, ncols=1, width=6.5, height=None, **kw):
+    plt.rcParams.update(STYLE)
+    height = height if height is not None else 2.0 * nrows + 0.6
+    return plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False, **kw)
+
+
+def save(fig, path) -> None:
+    from guf.io import atomic_savefig
+
+    fig.tight_layout()
+    atomic_savefig(path, fig)
+    plt.close(fig)
+
+
+def plot_wingbeat(phase, angles_deg, forces, weight, path, title=""):
+    """Joint angles and instantaneous wing forces over one wingbeat.
+
+    phase (n,); angles_deg (3, n) stroke, deviation, rotation of the left wing;
+    forces: dict name -> (n, 3) force in the world frame (both wings summed).
+    """
+    fig, ax = figure(2, 1, height=5.0)
+    a = ax[0, 0]
+    for k, name in enumerate(("stroke", "deviation", "rotation")):
+        a.plot(phase, angles_deg[k], label=name)
+    a.set_ylabel("angle (deg)")
+    a.set_xlim(0, 1)
+    a.legend(loc="upper right", ncol=3)
+    if title:
+        a.set_title(title)
+    b = ax[1, 0]
+    for name, F in forces.items():
+        b.plot(phase, F[:, 2] / weight, label=f"{name}, vertical")
+    tot = sum(forces.values())
+    b.plot(phase, tot[:, 0] / weight, "k--", label="total, forward")
+    b.axhline(1.0, color="grey", lw=0.8, ls=":")
+    b.set_xlim(0, 1)
+    b.set_xlabel("wing phase (cycles)")
+    b.set_ylabel("force / weight")
+    b.legend(loc="upper right", ncol=2)
+    save(fig, path)
+
+
+def plot_lift_curve(freq_hz, ratios: dict, path, hover_hz=None):
+    """Wingbeat-averaged vertical force / weight against wingbeat frequency."""
+    fig, ax = figure(1, 1, width=4.5, height=3.2)
+    a = ax[0, 0]
+    for name, r in ratios.items():
+        a.plot(freq_hz, r, marker="o", ms=3, label=name)
+    a.axhline(1.0, color="k", lw=0.8, ls=":", label="weight")
+    if hover_hz is not None:
+        a.axvline(hover_hz, color="grey", lw=0.8, ls="--", label=f"hover trim {hover_hz:.1f} Hz")
+    a.set_xlabel("wingbeat frequency f (Hz)")
+    a.set_ylabel("mean vertical force / weight")
+    a.legend()
+    save(fig, path)
+
+
+def plot_trajectory(ds, path):
+    """Open-loop trajectory: position, velocity, pitch and wing stroke (xarray Dataset from guf.plant)."""
+    t = ds["time"].values
+    fig, ax = figure(4, 1, height=7.0, sharex=True)
+    a = ax[0, 0]
+    for k, c in enumerate("xyz"):
+        a.plot(t, ds["position"].values[:, k], label=c)
+    a.set_ylabel("position (mm)")
+    a.legend(loc="upper left", ncol=3)
+    a = ax[1, 0]
+    for k, c in enumerate("xyz"):
+        a.plot(t, ds["velocity"].values[:, k], label=f"v{c}")
+    a.set_ylabel("velocity (m/s)")
+    a.legend(loc="upper left", ncol=3)
+    a = ax[2, 0]
+    a.plot(t, np.degrees(ds["pitch"].values), label="pitch")
+    if "roll" in ds:
+        a.plot(t, np.degrees(ds["roll"].values), label="roll")
+        a.plot(t, np.degrees(ds["yaw"].values), label="yaw")
+    a.set_ylabel("attitude (deg)")
+    a.legend(loc="upper left", ncol=3)
+    a = ax[3, 0]
+    a.plot(t, np.degrees(ds["stroke"].values[:, 0]), lw=0.6, label="left stroke")
+    a.set_ylabel("stroke (deg)")
+    a.set_xlabel("time (ms)")
+    save(fig, path)
