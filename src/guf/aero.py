@@ -134,9 +134,9 @@ def force_coefficients_reference(alpha, coefficients: str):
 # compiled wing kernel
 # ---------------------------------------------------------------------------
 @njit(cache=True)
-def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
-           axis_frac, out):
-    """Forces on one strip, in B: out (4,3) rows lift, drag, rotational, added mass. Returns p (3,)."""
+def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac):
+    """Forces on one strip, in B, as a flat tuple:
+    (px, py, pz, lift xyz, drag xyz, rotational xyz, added-mass xyz); p is the point of action."""
     sx = span_sign * R[0, 1]
     sy = span_sign * R[1, 1]
     sz = span_sign * R[2, 1]
@@ -154,41 +154,37 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
     Vy -= vs * sy
     Vz -= vs * sz
     U2 = Vx * Vx + Vy * Vy + Vz * Vz
-    for i in range(4):
-        for j in range(3):
-            out[i, j] = 0.0
-    U = math.sqrt(U2)
-    if U > 1e-300:
+    Lx = Ly = Lz = Dx = Dy = Dz = Rx = Ry = Rz = Ax = Ay = Az = 0.0
+    if U2 > 1e-300:
+        U = math.sqrt(U2)
         ux, uy, uz = Vx / U, Vy / U, Vz / U
         ca = ux * cx + uy * cy + uz * cz
         if ca > 1.0:
             ca = 1.0
         elif ca < -1.0:
             ca = -1.0
-        alpha = math.acos(ca)
-        cl, cd = force_coefficients(alpha, coef_id)
         q = 0.5 * rho * c * dr * U2
-        lx, ly, lz = cx - ca * ux, cy - ca * uy, cz - ca * uz
-        sa = math.sqrt(lx * lx + ly * ly + lz * lz)
-        if sa > 1e-300:
-            k = q * cl / sa
-            out[0, 0] = k * lx
-            out[0, 1] = k * ly
-            out[0, 2] = k * lz
-        out[1, 0] = -q * cd * ux
-        out[1, 1] = -q * cd * uy
-        out[1, 2] = -q * cd * uz
+        lx, ly, lz = cx - ca * ux, cy - ca * uy, cz - ca * uz  # |l| = sin(alpha)
+        if coef_id == 0:
+            # fmech: C_L / sin(a) = 3.3207 cos(a), C_D = 3.1670 sin^2(a) + 0.4123: no trigonometry needed
+            kl = q * 3.3207 * ca
+            cd = 3.1670 * (1.0 - ca * ca) + 0.4123
+        else:
+            cl, cd = force_coefficients(math.acos(ca), coef_id)
+            sa = math.sqrt(lx * lx + ly * ly + lz * lz)
+            kl = q * cl / sa if sa > 1e-300 else 0.0
+        Lx, Ly, Lz = kl * lx, kl * ly, kl * lz
+        Dx, Dy, Dz = -q * cd * ux, -q * cd * uy, -q * cd * uz
         if c_rot != 0.0:
             oms = (om_B[0] + w_rel[0]) * sx + (om_B[1] + w_rel[1]) * sy + (om_B[2] + w_rel[2]) * sz
-            # side of s x V_c
+            # the normal on the side of s x V_c
             kx = sy * uz - sz * uy
             ky = sz * ux - sx * uz
             kz = sx * uy - sy * ux
-            sgn = 1.0 if (kx * nx + ky * ny + kz * nz) >= 0.0 else -1.0
-            fr = c_rot * rho * U * oms * c * c * dr * sgn
-            out[2, 0] = fr * nx
-            out[2, 1] = fr * ny
-            out[2, 2] = fr * nz
+            fr = c_rot * rho * U * oms * c * c * dr
+            if kx * nx + ky * ny + kz * nz < 0.0:
+                fr = -fr
+            Rx, Ry, Rz = fr * nx, fr * ny, fr * nz
     if added_mass:
         d = -(0.5 - axis_frac) * c
         mx, my, mz = qx + d * cx, qy + d * cy, qz + d * cz
@@ -199,12 +195,9 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
         ax = dw_rel[1] * mz - dw_rel[2] * my + (w_rel[1] * t1z - w_rel[2] * t1y)
         ay = dw_rel[2] * mx - dw_rel[0] * mz + (w_rel[2] * t1x - w_rel[0] * t1z)
         az = dw_rel[0] * my - dw_rel[1] * mx + (w_rel[0] * t1y - w_rel[1] * t1x)
-        an = ax * nx + ay * ny + az * nz
-        fa = -rho * 0.25 * math.pi * c * c * dr * an
-        out[3, 0] = fa * nx
-        out[3, 1] = fa * ny
-        out[3, 2] = fa * nz
-    return px, py, pz
+        fa = -rho * 0.25 * math.pi * c * c * dr * (ax * nx + ay * ny + az * nz)
+        Ax, Ay, Az = fa * nx, fa * ny, fa * nz
+    return px, py, pz, Lx, Ly, Lz, Dx, Dy, Dz, Rx, Ry, Rz, Ax, Ay, Az
 
 
 @njit(cache=True)
@@ -215,26 +208,107 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
     R (2,3,3) R_BW; w_rel, dw_rel (2,3) wing angular velocity/acceleration relative
     to the body, in B; hinge (2,3) mm; v_B (3,) body velocity relative to the air
     in B; om_B (3,) body angular velocity in B; r, c, dr (N,) strip geometry.
+
+    Same model as :func:`_strip`, summed with the strip velocity written as an
+    affine function of span: V_c(r) = A_c + r B with A_c the chordwise part of
+    v_B + omega_B x hinge and B = (omega_B + w_rel) x s. Every strip force is
+    then a combination of the fixed vectors c_hat, A_c, B and n with scalar
+    weights, so the loop over strips is a short scalar reduction.
     """
-    tmp = np.empty((4, 3))
     for w in range(2):
-        span_sign = 1.0 if w == 0 else -1.0
-        fx = fy = fz = 0.0
-        mx = my = mz = 0.0
+        sg = 1.0 if w == 0 else -1.0
+        sx, sy, sz = sg * R[w, 0, 1], sg * R[w, 1, 1], sg * R[w, 2, 1]
+        cx, cy, cz = R[w, 0, 2], R[w, 1, 2], R[w, 2, 2]
+        nx, ny, nz = R[w, 0, 0], R[w, 1, 0], R[w, 2, 0]
+        hx, hy, hz = hinge[w, 0], hinge[w, 1], hinge[w, 2]
+        Ox, Oy, Oz = om_B[0] + w_rel[w, 0], om_B[1] + w_rel[w, 1], om_B[2] + w_rel[w, 2]
+        Ax = v_B[0] + om_B[1] * hz - om_B[2] * hy
+        Ay = v_B[1] + om_B[2] * hx - om_B[0] * hz
+        Az = v_B[2] + om_B[0] * hy - om_B[1] * hx
+        As = Ax * sx + Ay * sy + Az * sz
+        Ax -= As * sx
+        Ay -= As * sy
+        Az -= As * sz
+        Bx = Oy * sz - Oz * sy
+        By = Oz * sx - Ox * sz
+        Bz = Ox * sy - Oy * sx
+        a2 = Ax * Ax + Ay * Ay + Az * Az
+        ab = Ax * Bx + Ay * By + Az * Bz
+        b2 = Bx * Bx + By * By + Bz * Bz
+        ac = Ax * cx + Ay * cy + Az * cz
+        bc = Bx * cx + By * cy + Bz * cz
+        oms = Ox * sx + Oy * sy + Oz * sz
+        # side of s x V_c on the normal: (s x A_c).n + r (s x B).n
+        g0 = (sy * Az - sz * Ay) * nx + (sz * Ax - sx * Az) * ny + (sx * Ay - sy * Ax) * nz
+        g1 = (sy * Bz - sz * By) * nx + (sz * Bx - sx * Bz) * ny + (sx * By - sy * Bx) * nz
+        e1 = 0.0
+        e2 = 0.0
+        if added_mass:
+            # normal acceleration of r s + d c_hat in the relative motion: r e1 + d e2
+            wx, wy, wz = w_rel[w, 0], w_rel[w, 1], w_rel[w, 2]
+            dx_, dy_, dz_ = dw_rel[w, 0], dw_rel[w, 1], dw_rel[w, 2]
+            for k in range(2):
+                vx, vy, vz = (sx, sy, sz) if k == 0 else (cx, cy, cz)
+                t1x = wy * vz - wz * vy
+                t1y = wz * vx - wx * vz
+                t1z = wx * vy - wy * vx
+                ex = dy_ * vz - dz_ * vy + wy * t1z - wz * t1y
+                ey = dz_ * vx - dx_ * vz + wz * t1x - wx * t1z
+                ez = dx_ * vy - dy_ * vx + wx * t1y - wy * t1x
+                e = ex * nx + ey * ny + ez * nz
+                if k == 0:
+                    e1 = e
+                else:
+                    e2 = e
+        S_c = S_v = S_vr = S_n = 0.0  # force weights of c_hat, A_c, B, n
+        T_c = T_v = T_vr = T_n = 0.0  # the same weighted by r (moment arm along s)
         for i in range(r.shape[0]):
-            px, py, pz = _strip(R[w], span_sign, hinge[w], w_rel[w], dw_rel[w], v_B, om_B, r[i], c[i], dr[i],
-                                rho, coef_id, c_rot, added_mass, axis_frac, tmp)
-            gx = tmp[0, 0] + tmp[1, 0] + tmp[2, 0] + tmp[3, 0]
-            gy = tmp[0, 1] + tmp[1, 1] + tmp[2, 1] + tmp[3, 1]
-            gz = tmp[0, 2] + tmp[1, 2] + tmp[2, 2] + tmp[3, 2]
-            fx += gx
-            fy += gy
-            fz += gz
-            mx += py * gz - pz * gy
-            my += pz * gx - px * gz
-            mz += px * gy - py * gx
+            ri = r[i]
+            ci = c[i]
+            q0 = ci * dr[i]
+            U2 = a2 + ri * (2.0 * ab + ri * b2)
+            wc = wv = wn = 0.0
+            if U2 > 1e-300:
+                U = math.sqrt(U2)
+                ca = (ac + ri * bc) / U
+                if ca > 1.0:
+                    ca = 1.0
+                elif ca < -1.0:
+                    ca = -1.0
+                q = 0.5 * rho * q0 * U2
+                if coef_id == 0:
+                    kl = q * 3.3207 * ca
+                    cd = 3.1670 * (1.0 - ca * ca) + 0.4123
+                else:
+                    cl, cd = force_coefficients(math.acos(ca), coef_id)
+                    sa2 = 1.0 - ca * ca
+                    kl = q * cl / math.sqrt(sa2) if sa2 > 1e-300 else 0.0
+                wc = kl
+                wv = -(kl * ca + q * cd) / U
+                if c_rot != 0.0:
+                    fr = c_rot * rho * U * oms * ci * q0
+                    wn = fr if g0 + ri * g1 >= 0.0 else -fr
+            if added_mass:
+                d = -(0.5 - axis_frac) * ci
+                wn -= rho * 0.25 * math.pi * ci * q0 * (ri * e1 + d * e2)
+            S_c += wc
+            S_v += wv
+            S_vr += wv * ri
+            S_n += wn
+            T_c += wc * ri
+            T_v += wv * ri
+            T_vr += wv * ri * ri
+            T_n += wn * ri
+        fx = S_c * cx + S_v * Ax + S_vr * Bx + S_n * nx
+        fy = S_c * cy + S_v * Ay + S_vr * By + S_n * ny
+        fz = S_c * cz + S_v * Az + S_vr * Bz + S_n * nz
+        gx = T_c * cx + T_v * Ax + T_vr * Bx + T_n * nx
+        gy = T_c * cy + T_v * Ay + T_vr * By + T_n * ny
+        gz = T_c * cz + T_v * Az + T_vr * Bz + T_n * nz
         F[w, 0], F[w, 1], F[w, 2] = fx, fy, fz
-        M[w, 0], M[w, 1], M[w, 2] = mx, my, mz
+        M[w, 0] = hy * fz - hz * fy + sy * gz - sz * gy
+        M[w, 1] = hz * fx - hx * fz + sz * gx - sx * gz
+        M[w, 2] = hx * fy - hy * fx + sx * gy - sy * gx
 
 
 @njit(cache=True)
@@ -244,9 +318,13 @@ def wing_strip_forces(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id
     for w in range(2):
         span_sign = 1.0 if w == 0 else -1.0
         for i in range(r.shape[0]):
-            px, py, pz = _strip(R[w], span_sign, hinge[w], w_rel[w], dw_rel[w], v_B, om_B, r[i], c[i], dr[i],
-                                rho, coef_id, c_rot, added_mass, axis_frac, Fs[w, i])
-            P[w, i, 0], P[w, i, 1], P[w, i, 2] = px, py, pz
+            t = _strip(R[w], span_sign, hinge[w], w_rel[w], dw_rel[w], v_B, om_B, r[i], c[i], dr[i],
+                       rho, coef_id, c_rot, added_mass, axis_frac)
+            P[w, i, 0], P[w, i, 1], P[w, i, 2] = t[0], t[1], t[2]
+            for k in range(4):
+                Fs[w, i, k, 0] = t[3 + 3 * k]
+                Fs[w, i, k, 1] = t[4 + 3 * k]
+                Fs[w, i, k, 2] = t[5 + 3 * k]
 
 
 # ---------------------------------------------------------------------------

@@ -203,6 +203,36 @@ COMMAND_FIELDS = tuple(f.name for f in fields(WingCommand))
 # compiled kernels (plain arrays)
 # ---------------------------------------------------------------------------
 @njit(cache=True)
+def series3(coef, p):
+    """Value, d/dp and d2/dp2 of the three Fourier series (rows of coef (3,15)) at phase p (cycles).
+
+    One sine and one cosine per call: the harmonics follow by angle addition.
+    Returns a 9-tuple (x0, dx0, ddx0, x1, dx1, ddx1, x2, dx2, ddx2).
+    """
+    c1 = math.cos(2.0 * math.pi * p)
+    s1 = math.sin(2.0 * math.pi * p)
+    ck, sk = c1, s1
+    x0, x1, x2 = coef[0, 0], coef[1, 0], coef[2, 0]
+    d0 = d1 = d2 = dd0 = dd1 = dd2 = 0.0
+    for k in range(1, N_HARMONICS + 1):
+        w = 2.0 * math.pi * k
+        a0, b0 = coef[0, k], coef[0, N_HARMONICS + k]
+        a1, b1 = coef[1, k], coef[1, N_HARMONICS + k]
+        a2, b2 = coef[2, k], coef[2, N_HARMONICS + k]
+        x0 += a0 * ck + b0 * sk
+        x1 += a1 * ck + b1 * sk
+        x2 += a2 * ck + b2 * sk
+        d0 += w * (b0 * ck - a0 * sk)
+        d1 += w * (b1 * ck - a1 * sk)
+        d2 += w * (b2 * ck - a2 * sk)
+        dd0 -= w * w * (a0 * ck + b0 * sk)
+        dd1 -= w * w * (a1 * ck + b1 * sk)
+        dd2 -= w * w * (a2 * ck + b2 * sk)
+        ck, sk = ck * c1 - sk * s1, sk * c1 + ck * s1
+    return x0, d0, dd0, x1, d1, dd1, x2, d2, dd2
+
+
+@njit(cache=True)
 def fourier_eval(c, p):
     """Value, d/dp and d2/dp2 of one Fourier series (15 coefficients) at phase p (cycles)."""
     x = c[0]
@@ -232,6 +262,33 @@ def ramp(t, tau):
 
 
 @njit(cache=True)
+def _angles(stroke_mean, ser, t, tau, cmd, side, tilt0):
+    """Joint angles, rates and accelerations of one wing as a 10-tuple (see :func:`joint_angles`)."""
+    f = cmd[0]
+    s, ds, dds = ramp(t, tau)
+    # stroke: mean a0 kept, oscillation scaled by the amplitude modes, offset added
+    k = 1.0 + cmd[2] + side * cmd[3]
+    a = stroke_mean + k * (ser[0] - stroke_mean) + cmd[1]
+    da = k * ser[1]
+    dda = k * ser[2]
+    o0 = s * a
+    o1 = ds * a + s * da * f
+    o2 = dds * a + 2.0 * ds * da * f + s * dda * f * f
+    # deviation
+    x, dx, ddx = ser[3], ser[4], ser[5]
+    o3 = s * x
+    o4 = ds * x + s * dx * f
+    o5 = dds * x + 2.0 * ds * dx * f + s * ddx * f * f
+    # rotation
+    a = ser[6] + cmd[6] + side * cmd[5]
+    dx, ddx = ser[7], ser[8]
+    o6 = s * a
+    o7 = ds * a + s * dx * f
+    o8 = dds * a + 2.0 * ds * dx * f + s * ddx * f * f
+    return o0, o1, o2, o3, o4, o5, o6, o7, o8, tilt0 + cmd[4] + side * cmd[5]
+
+
+@njit(cache=True)
 def joint_angles(coef, phase, t, tau, cmd, side, tilt0, out):
     """Joint angles of one wing with first and second time derivatives.
 
@@ -242,38 +299,14 @@ def joint_angles(coef, phase, t, tau, cmd, side, tilt0, out):
     out: (10,) filled with stroke, dstroke, ddstroke, deviation, ..., rotation,
     ..., and the wing's stroke-plane tilt chi (rad, constant in time).
     """
-    f = cmd[0]
-    s, ds, dds = ramp(t, tau)
-    # stroke: mean a0 kept, oscillation scaled by the amplitude modes, offset added
-    x, dx, ddx = fourier_eval(coef[0], phase)
-    k = 1.0 + cmd[2] + side * cmd[3]
-    a = coef[0, 0] + k * (x - coef[0, 0]) + cmd[1]
-    da = k * dx
-    dda = k * ddx
-    out[0] = s * a
-    out[1] = ds * a + s * da * f
-    out[2] = dds * a + 2.0 * ds * da * f + s * dda * f * f
-    # deviation
-    x, dx, ddx = fourier_eval(coef[1], phase)
-    out[3] = s * x
-    out[4] = ds * x + s * dx * f
-    out[5] = dds * x + 2.0 * ds * dx * f + s * ddx * f * f
-    # rotation
-    x, dx, ddx = fourier_eval(coef[2], phase)
-    a = x + cmd[6] + side * cmd[5]
-    out[6] = s * a
-    out[7] = ds * a + s * dx * f
-    out[8] = dds * a + 2.0 * ds * dx * f + s * ddx * f * f
-    out[9] = tilt0 + cmd[4] + side * cmd[5]
+    a = _angles(coef[0, 0], series3(coef, phase), t, tau, cmd, side, tilt0)
+    for i in range(10):
+        out[i] = a[i]
 
 
 @njit(cache=True)
-def pose_from_angles(ang, R, w, dw):
-    """Left-wing pose in B from joint angles (output of joint_angles).
-
-    R: (3,3) R_BW; w: (3,) angular velocity of the wing relative to the body,
-    in B (rad/ms); dw: (3,) its time derivative in B (rad/ms^2).
-    """
+def _pose(ang):
+    """Left-wing pose from a 10-tuple of joint angles: 15-tuple (R_BW row-major, w_B, dw_B)."""
     phi, dphi, ddphi = ang[0], ang[1], ang[2]
     th, dth, ddth = ang[3], ang[4], ang[5]
     psi, dpsi, ddpsi = ang[6], ang[7], ang[8]
@@ -292,16 +325,6 @@ def pose_from_angles(ang, R, w, dw):
     r20 = -ct * ss
     r21 = st
     r22 = ct * cs
-    # R_BW = Ry(chi) R_SW
-    R[0, 0] = cc * r00 + sc * r20
-    R[0, 1] = cc * r01 + sc * r21
-    R[0, 2] = cc * r02 + sc * r22
-    R[1, 0] = r10
-    R[1, 1] = r11
-    R[1, 2] = r12
-    R[2, 0] = -sc * r00 + cc * r20
-    R[2, 1] = -sc * r01 + cc * r21
-    R[2, 2] = -sc * r02 + cc * r22
     # angular velocity in S: dphi ez + dth a1 + dpsi a2
     a1x, a1y = cp, sp
     a2x, a2y, a2z = -sp * ct, cp * ct, st
@@ -317,12 +340,27 @@ def pose_from_angles(ang, R, w, dw):
     ax = ddth * a1x + dth * da1x + ddpsi * a2x + dpsi * da2x
     ay = ddth * a1y + dth * da1y + ddpsi * a2y + dpsi * da2y
     az = ddphi + ddpsi * a2z + dpsi * da2z
-    w[0] = cc * wx + sc * wz
-    w[1] = wy
-    w[2] = -sc * wx + cc * wz
-    dw[0] = cc * ax + sc * az
-    dw[1] = ay
-    dw[2] = -sc * ax + cc * az
+    # R_BW = Ry(chi) R_SW, vectors rotated likewise
+    return (cc * r00 + sc * r20, cc * r01 + sc * r21, cc * r02 + sc * r22,
+            r10, r11, r12,
+            -sc * r00 + cc * r20, -sc * r01 + cc * r21, -sc * r02 + cc * r22,
+            cc * wx + sc * wz, wy, -sc * wx + cc * wz,
+            cc * ax + sc * az, ay, -sc * ax + cc * az)
+
+
+@njit(cache=True)
+def pose_from_angles(ang, R, w, dw):
+    """Left-wing pose in B from joint angles (output of joint_angles).
+
+    R: (3,3) R_BW; w: (3,) angular velocity of the wing relative to the body,
+    in B (rad/ms); dw: (3,) its time derivative in B (rad/ms^2).
+    """
+    t = _pose((ang[0], ang[1], ang[2], ang[3], ang[4], ang[5], ang[6], ang[7], ang[8], ang[9]))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = t[3 * i + j]
+        w[i] = t[9 + i]
+        dw[i] = t[12 + i]
 
 
 @njit(cache=True)
@@ -330,25 +368,24 @@ def wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang):
     """Poses of both wings in B. R: (2,3,3), w, dw: (2,3), ang: (2,10) work/output.
 
     Index 0 is the left wing, 1 the right (the mirror image of a left wing
-    driven by the right wing's own joint angles).
+    driven by the right wing's own joint angles: R -> M R M, w -> -M w).
     """
-    joint_angles(coef, phase, t, tau, cmd, 1.0, tilt0, ang[0])
-    pose_from_angles(ang[0], R[0], w[0], dw[0])
-    joint_angles(coef, phase, t, tau, cmd, -1.0, tilt0, ang[1])
-    pose_from_angles(ang[1], R[1], w[1], dw[1])
-    # mirror: R -> M R M, axial vectors w -> -M w
-    for i in range(3):
-        for j in range(3):
-            sgn = 1.0
-            if i == 1:
-                sgn = -sgn
-            if j == 1:
-                sgn = -sgn
-            R[1, i, j] *= sgn
-    w[1, 0] = -w[1, 0]
-    w[1, 2] = -w[1, 2]
-    dw[1, 0] = -dw[1, 0]
-    dw[1, 2] = -dw[1, 2]
+    ser = series3(coef, phase)
+    for k in range(2):
+        side = 1.0 if k == 0 else -1.0
+        a = _angles(coef[0, 0], ser, t, tau, cmd, side, tilt0)
+        for i in range(10):
+            ang[k, i] = a[i]
+        p = _pose(a)
+        for i in range(3):
+            for j in range(3):
+                sgn = 1.0
+                if k == 1 and (i == 1) != (j == 1):
+                    sgn = -1.0
+                R[k, i, j] = sgn * p[3 * i + j]
+            sgn = -1.0 if (k == 1 and i != 1) else 1.0
+            w[k, i] = sgn * p[9 + i]
+            dw[k, i] = sgn * p[12 + i]
 
 
 # ---------------------------------------------------------------------------

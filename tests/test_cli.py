@@ -1,0 +1,73 @@
+"""The command line: same numbers as the API, one-line errors, non-zero exit codes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from guf.cli import main
+from guf.forces import force_report
+from guf.kinematics import WingCommand
+from guf.model import FlyModel
+
+
+def run(args, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+def test_version_and_help(capsys):
+    code, out, _ = run(["--version"], capsys)
+    assert code == 0 and out.startswith("guf ")
+    code, out, _ = run(["--help"], capsys)
+    assert code == 0 and "forces" in out
+
+
+def test_forces_json_matches_api(capsys):
+    code, out, _ = run(["forces", "--frequency-hz", "220", "--mean-stroke-deg", "0", "--speed-m-s", "0",
+                        "--pitch-deg", "0", "--json"], capsys)
+    assert code == 0
+    d = json.loads(out)
+    api = force_report(FlyModel(), WingCommand.from_edge(220.0, 0.0))
+    np.testing.assert_allclose(d["parts"]["net_with_gravity"]["force_world_frame"],
+                               api["parts"]["net_with_gravity"]["force_world_frame"], rtol=1e-14, atol=1e-18)
+    assert set(d["parts"]) >= {"left", "right", "body_aero", "gravity", "total_aero", "net_with_gravity"}
+    assert d["weight"] > 0 and "force" in d["units"]
+    for part in d["parts"].values():
+        assert {"force_body_frame", "force_world_frame", "moment_body_frame", "moment_world_frame"} <= set(part)
+
+
+def test_hover_json(capsys):
+    code, out, _ = run(["forces", "--hover", "--json"], capsys)
+    assert code == 0
+    d = json.loads(out)
+    h = d["hover_trim"]
+    assert h["found"] and h["force_residual_norm_over_weight"] <= 0.01
+    assert 150 <= h["frequency_hz"] <= 260 and abs(h["mean_stroke_deg"]) <= 20
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["forces", "--frequency-hz", "500"], "frequency_hz=500 is outside its limits [150, 260]"),
+    (["forces", "--mean-stroke-deg", "45"], "mean_stroke_deg=45"),
+    (["forces", "--speed-m-s", "abc"], "--speed-m-s"),
+    (["forces", "--speed-m-s", "9"], "speed_m_s=9 is outside the model's envelope"),
+    (["forces", "--coefficients", "nope"], "--coefficients"),
+    (["forces", "--bogus"], "--bogus"),
+])
+def test_bad_arguments_exit_nonzero_with_one_line(args, needle, capsys):
+    code, out, err = run(args, capsys)
+    assert code != 0
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert needle in lines[0]
+
+
+def test_console_script_entry_point():
+    p = subprocess.run([sys.executable, "-m", "guf.cli", "forces", "--frequency-hz", "1000"], capture_output=True,
+                       text=True)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "frequency_hz" in p.stderr
