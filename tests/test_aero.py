@@ -365,6 +365,26 @@ def test_body_moment_xz_plane_is_paper_eq_6_7():
     assert math.degrees(math.atan2(v @ eN, v @ eP)) == pytest.approx(65.0, abs=1e-12)
 
 
+def test_body_moment_flow_exactly_along_long_axis():
+    """Flow exactly along the long axis lies in the x-z plane, so eq. 6-7 applies with
+    alpha = 0 (head first) or pi (tail first): M_y = 1/2 rho S L C_M(alpha) U^2 with
+    C_M(0) = sum b_k = -0.0631 and C_M(pi) = sum (-1)^k b_k = 0.0413. The moment must not
+    depend on whether round-off leaves a 1e-17 normal velocity: exactly axial flow and flow
+    1e-9 rad off the axis agree (1e-6 relative)."""
+    body = Body()
+    b = (-0.0494, -0.0136, -0.0028, 0.0027)
+    cm0, cmpi = sum(b), sum((-1) ** (k + 1) * b[k] for k in range(4))
+    eP, eN = body.axis_parallel_B, body.axis_normal_B
+    for U in (0.3, 0.5, 1.0):
+        q = 0.5 * RHO * 1.8 * 2.5 * U**2
+        for sgn, cm in ((1.0, cm0), (-1.0, cmpi)):
+            _, M_axis = _body_kernel(sgn * U * eP, body)
+            _, M_near = _body_kernel(sgn * U * (eP + 1e-9 * eN), body)
+            np.testing.assert_allclose(M_near, [0.0, q * cm, 0.0], rtol=0, atol=1e-6 * q)
+            np.testing.assert_allclose(M_axis, [0.0, q * cm, 0.0], rtol=0, atol=1e-6 * q,
+                                       err_msg=f"U={U}, {'head' if sgn > 0 else 'tail'} first")
+
+
 def test_body_wrench_mirror_symmetric():
     """Mirroring the velocity mirrors the drag (polar) and the moment (axial) (1e-15
     relative): the body is left-right symmetric."""

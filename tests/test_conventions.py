@@ -76,8 +76,9 @@ def test_rot_y_positive_is_nose_down():
     assert (cv.rot_y(-0.3) @ EX)[2] > 0.0  # negative pitch: nose up
 
 
-def test_gravity_points_down():
-    """Gravity is -g z in W: the weight used everywhere is mass * 0.00981 (exact)."""
+def test_weight_uses_g():
+    """The weight used everywhere is total mass * 0.00981 mm/ms^2 (1e-15); its direction,
+    -z_W, is tested with the averaged wrench in test_model."""
     from guf.morphology import Morphology
 
     m = Morphology()

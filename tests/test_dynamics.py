@@ -414,10 +414,13 @@ def _conservation_errors(r):
     return eP, eH
 
 
-#: RK4 steps per wingbeat of the conservation runs. Measured over 50 beats at
-#: 200 Hz (max |P - P0| / peak wing momentum, same for H):
-#:   50: 5.1e-5, 1.5e-5   100: 3.1e-6, 9.4e-7   200: 1.9e-7, 5.8e-8
-#:   400: 1.2e-8, 3.6e-9   800: 7.2e-10, 2.3e-10   1600: 4.5e-11, 1.4e-11
+#: RK4 steps per wingbeat of the conservation runs. Measured with this file's
+#: setup (seed 5, 50 beats at 200 Hz, stroke-plane tilt -5 deg; max |P - P0| /
+#: peak wing momentum, same for H about the system CG):
+#:   50: 2.6e-5, 1.6e-5    100: 1.7e-6, 1.0e-6    200: 1.1e-7, 6.2e-8
+#:   400: 6.7e-9, 3.9e-9   800: 4.2e-10, 2.4e-10  1600: 2.6e-11, 1.5e-11
+#: Starting at t0 = 0 instead (see T0) they are 1.2e-3, 2.8e-4 at 50 and still
+#: 7.7e-5, 1.7e-5 at 800 steps per beat, falling only as dt.
 STEPS_PER_BEAT = 800
 
 
@@ -442,7 +445,7 @@ def test_momentum_conserved_while_flapping():
     the system CG (W) constant to 1e-9 relative to the peak momentum of the
     wings' motion relative to the body (about 0.023 mg*mm/ms and 0.045 mg*mm^2/ms)."""
     rng = np.random.default_rng(5)
-    r = _flap_run(STEPS_PER_BEAT, 50, _y0(rng))
+    r = _flap_run(STEPS_PER_BEAT, 50, _y0(rng), stride=8)  # momentum checked 100 times per beat
     eP, eH = _conservation_errors(r)
     print(f"conservation, {STEPS_PER_BEAT} steps/beat: linear {eP:.2e}, angular {eH:.2e}")
     assert eP < 1e-9 and eH < 1e-9
@@ -460,7 +463,8 @@ def test_momentum_conserved_longitudinal_asymmetric():
     about the system CG unchanged; 1e-9 relative as above, 50 wingbeats."""
     rng = np.random.default_rng(6)
     cmd = WingCommand(amplitude_asym=0.1, roll=math.radians(10.0))
-    r = _flap_run(STEPS_PER_BEAT, 50, _y0(rng, longitudinal=True), longitudinal=True, command=cmd)
+    r = _flap_run(STEPS_PER_BEAT, 50, _y0(rng, longitudinal=True), longitudinal=True, command=cmd,
+                  stride=8)
     Y = r["Y"]
     assert np.all(Y[:, [1, 8, 10, 12]] == 0.0) and np.all(Y[:, [4, 6]] == 0.0)
     eP = np.abs(r["P"][:, [0, 2]] - r["P"][0, [0, 2]]).max() / r["P_scale"]
@@ -477,10 +481,14 @@ def test_rk4_converges_fourth_order(steps_per_beat):
     8 to 24 (10 wingbeats)."""
     rng = np.random.default_rng(5)
     y0 = _y0(rng)
-    e1 = _conservation_errors(_flap_run(steps_per_beat, 10, y0))
-    e2 = _conservation_errors(_flap_run(2 * steps_per_beat, 10, y0))
-    for a, b in zip(e1, e2):
-        assert 8.0 < a / b < 24.0, (steps_per_beat, a, b)
+    # momentum sampled at the same 50 instants per beat in both runs
+    e1 = _conservation_errors(_flap_run(steps_per_beat, 10, y0, stride=steps_per_beat // 50))
+    e2 = _conservation_errors(_flap_run(2 * steps_per_beat, 10, y0, stride=steps_per_beat // 25))
+    ratios = [a / b for a, b in zip(e1, e2)]
+    print(f"{steps_per_beat} -> {2 * steps_per_beat} steps/beat: errors {e1[0]:.2e}, {e1[1]:.2e} -> "
+          f"{e2[0]:.2e}, {e2[1]:.2e}, ratios {ratios[0]:.1f}, {ratios[1]:.1f}")
+    for q in ratios:
+        assert 8.0 < q < 24.0, (steps_per_beat, e1, e2)
 
 
 def test_free_fall_still_wings():

@@ -317,3 +317,26 @@ def test_command_units_and_freezing():
         c.frequency = 0.2  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         Kinematics().stroke_plane_tilt = 0.1  # type: ignore[misc]
+
+
+# --------------------------------------------------------------------------
+# compiled kernels vs the numpy references
+# --------------------------------------------------------------------------
+def test_compiled_poses_match_numpy_reference():
+    """wing_poses_at (numba) equals wing_poses_reference (numpy, built from rot_x/y/z and the
+    product rule) for random commands, phases and ramp times: angles, R_BW, omega_B and
+    domega_B to 1e-12 of their largest entries."""
+    rng = np.random.default_rng(16)
+    kin = dataclasses.replace(Kinematics(), stroke_plane_tilt=TILT0)
+    for i in range(20):
+        cmd = WingCommand(
+            frequency=rng.uniform(0.15, 0.26), mean_stroke=rng.uniform(-0.34, 0.34), amplitude=rng.uniform(-0.3, 0.3),
+            amplitude_asym=rng.uniform(-0.17, 0.17), stroke_plane=rng.uniform(-0.5, 0.5), roll=rng.uniform(-0.34, 0.34),
+            rotation_offset=rng.uniform(-0.34, 0.34),
+        )
+        phase, t = rng.uniform(), (rng.uniform(0.2, 12.0) if i % 2 else None)
+        got = K.wing_poses_at(kin, phase, cmd, t=t)
+        ref = K.wing_poses_reference(kin, phase, cmd, t=t)
+        for name in ("angles", "R_BW", "omega_B", "domega_B"):
+            a, b = getattr(got, name), getattr(ref, name)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()), err_msg=name)

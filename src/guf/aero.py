@@ -10,8 +10,11 @@ Wings (fmech's blade-element model, docs/model.md section 3)
     * alpha = angle(V_c, c_hat) in [0, pi]          angle of attack
     * lift  = 1/2 rho C_L(alpha) c dr U^2 e_L,  e_L = (c_hat - cos(alpha) V_c/U) / sin(alpha)
     * drag  = -1/2 rho C_D(alpha) c dr U^2 V_c/U
-    * rot.  = C_rot rho U omega_s c^2 dr n_s,   omega_s = (omega_B + w_rel) . s,
-              n_s = the normal on the side of (s x V_c)   (Kutta-Joukowski sense)
+    * rot.  = C_rot rho omega_s c^2 dr (s x V_c),   omega_s = (omega_B + w_rel) . s:
+              the Kutta-Joukowski force rho Gamma x V_c of the rotational
+              circulation Gamma = C_rot omega_s c^2 s, magnitude C_rot rho U omega_s c^2 dr
+              (fmech, Sane & Dickinson 2002) acting perpendicular to the flow
+              (fmech: along the wing normal; docs/model.md says why guf differs)
     * added mass (optional, off by default) = -rho pi/4 c^2 dr (a_mid . n) n,
               a_mid the acceleration of the mid-chord point in the prescribed wing
               motion relative to the body.
@@ -176,15 +179,12 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
         Lx, Ly, Lz = kl * lx, kl * ly, kl * lz
         Dx, Dy, Dz = -q * cd * ux, -q * cd * uy, -q * cd * uz
         if c_rot != 0.0:
+            # Kutta-Joukowski force of the rotational circulation C_rot omega_s c^2 s: rho Gamma x V_c
             oms = (om_B[0] + w_rel[0]) * sx + (om_B[1] + w_rel[1]) * sy + (om_B[2] + w_rel[2]) * sz
-            # the normal on the side of s x V_c
-            kx = sy * uz - sz * uy
-            ky = sz * ux - sx * uz
-            kz = sx * uy - sy * ux
-            fr = c_rot * rho * U * oms * c * c * dr
-            if kx * nx + ky * ny + kz * nz < 0.0:
-                fr = -fr
-            Rx, Ry, Rz = fr * nx, fr * ny, fr * nz
+            fr = c_rot * rho * oms * c * c * dr
+            Rx = fr * (sy * Vz - sz * Vy)
+            Ry = fr * (sz * Vx - sx * Vz)
+            Rz = fr * (sx * Vy - sy * Vx)
     if added_mass:
         d = -(0.5 - axis_frac) * c
         mx, my, mz = qx + d * cx, qy + d * cy, qz + d * cz
@@ -238,9 +238,9 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
         ac = Ax * cx + Ay * cy + Az * cz
         bc = Bx * cx + By * cy + Bz * cz
         oms = Ox * sx + Oy * sy + Oz * sz
-        # side of s x V_c on the normal: (s x A_c).n + r (s x B).n
-        g0 = (sy * Az - sz * Ay) * nx + (sz * Ax - sx * Az) * ny + (sx * Ay - sy * Ax) * nz
-        g1 = (sy * Bz - sz * By) * nx + (sz * Bx - sx * Bz) * ny + (sx * By - sy * Bx) * nz
+        # rotational force rho Gamma x V_c = k (s x A_c) + k r (s x B)
+        SAx, SAy, SAz = sy * Az - sz * Ay, sz * Ax - sx * Az, sx * Ay - sy * Ax
+        SBx, SBy, SBz = sy * Bz - sz * By, sz * Bx - sx * Bz, sx * By - sy * Bx
         e1 = 0.0
         e2 = 0.0
         if added_mass:
@@ -260,14 +260,14 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
                     e1 = e
                 else:
                     e2 = e
-        S_c = S_v = S_vr = S_n = 0.0  # force weights of c_hat, A_c, B, n
-        T_c = T_v = T_vr = T_n = 0.0  # the same weighted by r (moment arm along s)
+        S_c = S_v = S_vr = S_n = S_k = S_kr = 0.0  # force weights of c_hat, A_c, B, n, s x A_c, s x B
+        T_c = T_v = T_vr = T_n = T_k = T_kr = 0.0  # the same weighted by r (moment arm along s)
         for i in range(r.shape[0]):
             ri = r[i]
             ci = c[i]
             q0 = ci * dr[i]
             U2 = a2 + ri * (2.0 * ab + ri * b2)
-            wc = wv = wn = 0.0
+            wc = wv = wn = wk = 0.0
             if U2 > 1e-300:
                 U = math.sqrt(U2)
                 ca = (ac + ri * bc) / U
@@ -285,9 +285,7 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
                     kl = q * cl / math.sqrt(sa2) if sa2 > 1e-300 else 0.0
                 wc = kl
                 wv = -(kl * ca + q * cd) / U
-                if c_rot != 0.0:
-                    fr = c_rot * rho * U * oms * ci * q0
-                    wn = fr if g0 + ri * g1 >= 0.0 else -fr
+                wk = c_rot * rho * oms * ci * q0
             if added_mass:
                 d = -(0.5 - axis_frac) * ci
                 wn -= rho * 0.25 * math.pi * ci * q0 * (ri * e1 + d * e2)
@@ -299,12 +297,16 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
             T_v += wv * ri
             T_vr += wv * ri * ri
             T_n += wn * ri
-        fx = S_c * cx + S_v * Ax + S_vr * Bx + S_n * nx
-        fy = S_c * cy + S_v * Ay + S_vr * By + S_n * ny
-        fz = S_c * cz + S_v * Az + S_vr * Bz + S_n * nz
-        gx = T_c * cx + T_v * Ax + T_vr * Bx + T_n * nx
-        gy = T_c * cy + T_v * Ay + T_vr * By + T_n * ny
-        gz = T_c * cz + T_v * Az + T_vr * Bz + T_n * nz
+            S_k += wk
+            S_kr += wk * ri
+            T_k += wk * ri
+            T_kr += wk * ri * ri
+        fx = S_c * cx + S_v * Ax + S_vr * Bx + S_n * nx + S_k * SAx + S_kr * SBx
+        fy = S_c * cy + S_v * Ay + S_vr * By + S_n * ny + S_k * SAy + S_kr * SBy
+        fz = S_c * cz + S_v * Az + S_vr * Bz + S_n * nz + S_k * SAz + S_kr * SBz
+        gx = T_c * cx + T_v * Ax + T_vr * Bx + T_n * nx + T_k * SAx + T_kr * SBx
+        gy = T_c * cy + T_v * Ay + T_vr * By + T_n * ny + T_k * SAy + T_kr * SBy
+        gz = T_c * cz + T_v * Az + T_vr * Bz + T_n * nz + T_k * SAz + T_kr * SBz
         F[w, 0], F[w, 1], F[w, 2] = fx, fy, fz
         M[w, 0] = hy * fz - hz * fy + sy * gz - sz * gy
         M[w, 1] = hz * fx - hx * fz + sz * gx - sx * gz
@@ -357,9 +359,7 @@ def wing_strip_forces_reference(R, w_rel, dw_rel, hinge, v_B, om_B, strips: Stri
         Fs[w, :, 1] = -(qd * cd)[:, None] * u
         if aero.rotational != 0.0:
             oms = (om_B + w_rel[w]) @ s
-            sgn = np.where(np.cross(s[None, :], u) @ n >= 0.0, 1.0, -1.0)
-            fr = aero.rotational * rho * U * oms * strips.c**2 * strips.dr * sgn
-            Fs[w, :, 2] = fr[:, None] * n[None, :]
+            Fs[w, :, 2] = (aero.rotational * rho * oms * strips.c**2 * strips.dr)[:, None] * np.cross(s[None, :], V)
         if aero.added_mass:
             m = q + (-(0.5 - axis_frac) * strips.c)[:, None] * ch[None, :]
             a = np.cross(dw_rel[w][None, :], m) + np.cross(w_rel[w][None, :], np.cross(w_rel[w][None, :], m))

@@ -255,7 +255,7 @@ def ramp(t, tau):
     """Start-up ramp s(t) = 1 - exp(-(t/tau)^2) and its first two derivatives; s = 1 if tau <= 0."""
     if tau <= 0.0:
         return 1.0, 0.0, 0.0
-    if t <= 0.0:
+    if t < 0.0:
         return 0.0, 0.0, 0.0
     e = math.exp(-(t / tau) ** 2)
     return 1.0 - e, 2.0 * t / tau**2 * e, (2.0 / tau**2 - 4.0 * t * t / tau**4) * e
@@ -446,7 +446,7 @@ def joint_angles_reference(kin: Kinematics, phase: float, command: WingCommand, 
     f = command.frequency
     if t is None:
         s, ds, dds = 1.0, 0.0, 0.0
-    elif t <= 0.0:
+    elif t < 0.0:
         s, ds, dds = 0.0, 0.0, 0.0
     else:
         tau = kin.ramp_tau

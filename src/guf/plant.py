@@ -1,0 +1,325 @@
+"""The flying plant: the 3-body fly under gravity and quasi-steady aerodynamics.
+
+State (13,): y = [p_W (3, mm), q_WB (4, scalar first), v_W (3, mm/ms), omega_B (3, rad/ms)],
+plus the wing phase (cycles) and the time since flapping started (ms, for the
+start-up ramp). The wings' motion relative to the body is prescribed by
+:mod:`guf.kinematics`; :mod:`guf.dynamics` gives the body's accelerations;
+:mod:`guf.aero` the forces.
+
+Integration is fixed-step with a whole number of steps per wingbeat:
+dt = 1 / (steps_per_beat * f) for the frequency f commanded over the step, so
+the step follows frequency changes. Methods: classical RK4 (default), Heun's
+RK2 and explicit Euler; RK4 at 100 steps per beat is the default, chosen by
+the convergence study in docs/integrator.md (``python -m guf.studies.convergence``).
+
+``advance`` is one compiled call that runs many steps at a fixed command and
+records the state and the forces at each step; it stops early and reports why
+when the run diverges (a NaN, a speed beyond ``MAX_SPEED``, the body turned
+over or spinning beyond ``MAX_RATE``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from guf.aero import body_wrench, wing_wrench
+from guf.conventions import G_MM_MS2
+from guf.dynamics import (
+    MassArrays,
+    body_accelerations,
+    gravity_wrench,
+    quat_derivative,
+    quat_to_matrix_nb,
+    wing_cgs,
+)
+from guf.errors import GufError
+from guf.kinematics import wing_poses
+from guf.model import FlyModel
+
+METHODS = {"euler": 1, "rk2": 2, "rk4": 4}
+#: divergence limits
+MAX_SPEED = 2.0  # mm/ms = m/s
+MAX_RATE = 1.0  # rad/ms (57 000 deg/s)
+
+#: record layout, one row per step (state at the start of the step and the forces there)
+REC_T, REC_PHASE = 0, 1
+REC_Y = 2  # 13 entries
+REC_F = 15  # per-wing aero force in B (2x3), then per-wing moment (2x3), body force (3), body moment (3)
+REC_ANG = 33  # joint angles (2x10)
+REC_SIZE = 53
+
+STATUS = {0: "ok", 1: "not a finite number", 2: "speed beyond the physical limit", 3: "body turned over",
+          4: "body spinning beyond the physical limit"}
+
+
+class DivergenceError(GufError):
+    """A simulation that left the physical envelope."""
+
+
+@njit(cache=True)
+def _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, dy, rec):
+    """dy/dt of the body state with aerodynamics; fills rec[REC_F:] with forces and angles if rec.size > 0."""
+    (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+     body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
+    R_WB = np.empty((3, 3))
+    quat_to_matrix_nb(y[3:7], R_WB)
+    R = np.empty((2, 3, 3))
+    w = np.empty((2, 3))
+    dw = np.empty((2, 3))
+    ang = np.empty((2, 10))
+    wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang)
+    # body velocity relative to the air, in B
+    v_B = np.empty(3)
+    for i in range(3):
+        v_B[i] = (R_WB[0, i] * (y[7] - wind_W[0]) + R_WB[1, i] * (y[8] - wind_W[1])
+                  + R_WB[2, i] * (y[9] - wind_W[2]))
+    om = y[10:13]
+    Fw = np.empty((2, 3))
+    Mw = np.empty((2, 3))
+    wing_wrench(R, w, dw, hinge, v_B, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, Fw, Mw)
+    Fb = np.zeros(3)
+    Mb = np.zeros(3)
+    if body_on:
+        body_wrench(v_B, eP, eN, rho, S, L, CN, CP, cm_a, cm_b, Fb, Mb)
+    cgs = np.empty((2, 3))
+    wing_cgs(R, cg_w, hinge, cgs)
+    F = np.empty(3)
+    M = np.empty(3)
+    gravity_wrench(R_WB, m_b, m_w, cgs, g, F, M)
+    for k in range(3):
+        F[k] += Fw[0, k] + Fw[1, k] + Fb[k]
+        M[k] += Mw[0, k] + Mw[1, k] + Mb[k]
+    a = np.empty(3)
+    dom = np.empty(3)
+    body_accelerations(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, om, F, M, longitudinal, a, dom)
+    qd = np.empty(4)
+    quat_derivative(y[3:7], om, qd)
+    for k in range(3):
+        dy[k] = y[7 + k]
+        dy[7 + k] = R_WB[k, 0] * a[0] + R_WB[k, 1] * a[1] + R_WB[k, 2] * a[2]
+        dy[10 + k] = dom[k]
+    for k in range(4):
+        dy[3 + k] = qd[k]
+    if rec.size > 0:
+        for s in range(2):
+            for k in range(3):
+                rec[REC_F + 3 * s + k] = Fw[s, k]
+                rec[REC_F + 6 + 3 * s + k] = Mw[s, k]
+        for k in range(3):
+            rec[REC_F + 12 + k] = Fb[k]
+            rec[REC_F + 15 + k] = Mb[k]
+        for s in range(2):
+            for k in range(10):
+                rec[REC_ANG + 10 * s + k] = ang[s, k]
+
+
+@njit(cache=True)
+def _check(y):
+    for k in range(13):
+        if not math.isfinite(y[k]):
+            return 1
+    if y[7] * y[7] + y[8] * y[8] + y[9] * y[9] > MAX_SPEED * MAX_SPEED:
+        return 2
+    # body z axis in the world: R_WB[2,2] = 1 - 2 (x^2 + y^2)
+    if 1.0 - 2.0 * (y[4] * y[4] + y[5] * y[5]) < 0.0:
+        return 3
+    if y[10] * y[10] + y[11] * y[11] + y[12] * y[12] > MAX_RATE * MAX_RATE:
+        return 4
+    return 0
+
+
+@njit(cache=True)
+def advance(y, t, phase, cmd, n_steps, steps_per_beat, method, prm, wind_W, longitudinal, records):
+    """Run n_steps fixed steps at the command cmd (7,) from (y (13,), t, phase).
+
+    dt = 1 / (steps_per_beat * cmd[0]). Updates y in place; records (n_steps,
+    REC_SIZE) receives, if it has rows, the state and forces at the start of
+    each step. Returns (t, phase, steps_done, status); status 0 is ok, else a
+    key of STATUS (the run stopped after the step that diverged).
+    """
+    f = cmd[0]
+    dt = 1.0 / (steps_per_beat * f)
+    n = 13
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    yt = np.empty(n)
+    empty = np.empty(0)
+    rec_on = records.shape[0] > 0
+    for s in range(n_steps):
+        if rec_on:
+            row = records[s]
+            row[REC_T] = t
+            row[REC_PHASE] = phase
+            for k in range(n):
+                row[REC_Y + k] = y[k]
+            _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, k1, row)
+        else:
+            _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, k1, empty)
+        if method == 1:
+            for k in range(n):
+                y[k] += dt * k1[k]
+        elif method == 2:
+            for k in range(n):
+                yt[k] = y[k] + dt * k1[k]
+            _deriv(yt, t + dt, phase + dt * f, cmd, prm, wind_W, longitudinal, k2, empty)
+            for k in range(n):
+                y[k] += 0.5 * dt * (k1[k] + k2[k])
+        else:
+            for k in range(n):
+                yt[k] = y[k] + 0.5 * dt * k1[k]
+            _deriv(yt, t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, wind_W, longitudinal, k2, empty)
+            for k in range(n):
+                yt[k] = y[k] + 0.5 * dt * k2[k]
+            _deriv(yt, t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, wind_W, longitudinal, k3, empty)
+            for k in range(n):
+                yt[k] = y[k] + dt * k3[k]
+            _deriv(yt, t + dt, phase + dt * f, cmd, prm, wind_W, longitudinal, k4, empty)
+            for k in range(n):
+                y[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+        qn = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)
+        for k in range(3, 7):
+            y[k] /= qn
+        if longitudinal:
+            # hold the plane exactly against round-off
+            y[1] = 0.0
+            y[8] = 0.0
+            y[10] = 0.0
+            y[12] = 0.0
+            y[4] = 0.0
+            y[6] = 0.0
+        t += dt
+        phase += f * dt
+        st = _check(y)
+        if st != 0:
+            return t, phase, s + 1, st
+    return t, phase, n_steps, 0
+
+
+def plant_params(model: FlyModel, gravity: bool = True, aerodynamics: bool = True) -> tuple:
+    """The parameter tuple :func:`advance` takes, from a FlyModel."""
+    ms = MassArrays.of(model.morphology)
+    a = model.arrays
+    kin = model.kinematics
+    c_rot = a.c_rot if aerodynamics else 0.0
+    rho = a.rho if aerodynamics else 0.0
+    return (ms.m_b, ms.I_b, ms.m_w, ms.I_w, ms.cg_w, ms.hinge, model.coefficients, float(kin.stroke_plane_tilt),
+            float(kin.ramp_tau), a.r, a.c, a.dr, float(rho), int(a.coef_id), float(c_rot), bool(a.added_mass),
+            float(a.axis_frac), bool(a.body_on and aerodynamics), a.eP, a.eN, float(a.S), float(a.L), float(a.CN),
+            float(a.CP), a.cm_a, a.cm_b, float(G_MM_MS2 if gravity else 0.0))
+
+
+@dataclass
+class PlantState:
+    """Where the simulation is: body state y (13,), time t (ms), wing phase (cycles), ramp clock (ms)."""
+
+    y: np.ndarray
+    t: float = 0.0
+    phase: float = 0.0
+
+    def copy(self) -> "PlantState":
+        return PlantState(self.y.copy(), self.t, self.phase)
+
+
+def initial_state(position_mm=(0.0, 0.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0), pitch: float = 0.0,
+                  omega_B=(0.0, 0.0, 0.0), q_WB=None) -> PlantState:
+    """A body state at rest or moving; pitch in rad (positive nose down) unless q_WB is given."""
+    from guf.conventions import quat_from_pitch
+
+    q = np.asarray(q_WB, float) if q_WB is not None else quat_from_pitch(pitch)
+    y = np.concatenate([np.asarray(position_mm, float), q / np.linalg.norm(q), np.asarray(velocity_m_s, float),
+                        np.asarray(omega_B, float)])
+    if not np.all(np.isfinite(y)):
+        raise GufError(f"initial state has a non-finite entry: {y.tolist()}")
+    return PlantState(y)
+
+
+@dataclass
+class FlyPlant:
+    """The flapping fly as a plant: parameters and integrator settings, no state.
+
+    ``step`` advances a :class:`PlantState` under a held wing command.
+    ``ramp``: apply fmech's start-up ramp from t = 0 (otherwise the wings flap
+    steadily from the first step). ``wind_W``: steady wind in the world frame
+    (mm/ms), felt by the aerodynamics only.
+    """
+
+    model: FlyModel = field(default_factory=FlyModel)
+    longitudinal: bool = False
+    steps_per_beat: int = 100
+    method: str = "rk4"
+    ramp: bool = True
+    gravity: bool = True
+    aerodynamics: bool = True
+    wind_W: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise GufError(f"unknown integration method {self.method!r}; choose one of {sorted(METHODS)}")
+        if not (isinstance(self.steps_per_beat, (int, np.integer)) and 4 <= self.steps_per_beat <= 100000):
+            raise GufError(f"steps_per_beat must be an integer in [4, 100000], got {self.steps_per_beat!r}")
+        prm = list(plant_params(self.model, self.gravity, self.aerodynamics))
+        if not self.ramp:
+            prm[8] = 0.0
+        self._prm = tuple(prm)
+        self._wind = np.asarray(self.wind_W, dtype=float)
+
+    def check_state(self, state: PlantState) -> None:
+        y = state.y
+        if not np.all(np.isfinite(y)):
+            raise GufError(f"the plant state has a NaN or infinite entry at t = {state.t:.3f} ms")
+        if self.longitudinal and (abs(y[1]) > 1e-12 or abs(y[8]) > 1e-12 or abs(y[10]) > 1e-12
+                                  or abs(y[12]) > 1e-12 or abs(y[4]) > 1e-12 or abs(y[6]) > 1e-12):
+            raise GufError("a longitudinal plant needs a state in the x-z plane (y, v_y, roll and yaw rates and "
+                           "the quaternion's x, z parts zero)")
+
+    def dt(self, frequency: float) -> float:
+        return 1.0 / (self.steps_per_beat * frequency)
+
+    def step(self, state: PlantState, command, n_steps: int, record: bool = False):
+        """Advance ``state`` in place by ``n_steps`` steps under ``command`` (a WingCommand).
+
+        Returns (records or None, status); records is (steps_done, REC_SIZE).
+        """
+        cmd = command.as_array()
+        rec = np.empty((n_steps if record else 0, REC_SIZE))
+        t, ph, done, status = advance(state.y, state.t, state.phase, cmd, int(n_steps), int(self.steps_per_beat),
+                                      METHODS[self.method], self._prm, self._wind, self.longitudinal, rec)
+        state.t, state.phase = t, ph
+        return (rec[:done] if record else None), int(status)
+
+
+@njit(cache=True)
+def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
+    """Fill one record row (REC_SIZE,) for the state (y, t, phase) without stepping."""
+    row[REC_T] = t
+    row[REC_PHASE] = phase
+    for k in range(13):
+        row[REC_Y + k] = y[k]
+    dy = np.empty(13)
+    _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, dy, row)
+
+
+def record_row(plant: FlyPlant, state: PlantState, command) -> np.ndarray:
+    row = np.empty(REC_SIZE)
+    evaluate_row(state.y, state.t, state.phase, command.as_array(), plant._prm, plant._wind, plant.longitudinal, row)
+    return row
+
+
+def euler_zyx(q: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) in rad from scalar-first quaternions (..., 4): R_WB = Rz(yaw) Ry(pitch) Rx(roll).
+
+    Pitch is positive nose down (a right-hand rotation about +y).
+    """
+    w, x, y, z = np.moveaxis(np.asarray(q, float), -1, 0)
+    R20 = 2 * (x * z - w * y)
+    R21 = 2 * (y * z + w * x)
+    R22 = 1 - 2 * (x * x + y * y)
+    R10 = 2 * (x * y + w * z)
+    R00 = 1 - 2 * (y * y + z * z)
+    return np.stack([np.arctan2(R21, R22), np.arcsin(np.clip(-R20, -1, 1)), np.arctan2(R10, R00)], axis=-1)

@@ -1,0 +1,115 @@
+"""Open-loop flight: the flapping fly under a held wing command, as an xarray Dataset."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+
+import numpy as np
+import xarray as xr
+from tqdm.auto import tqdm
+
+from guf._version import __version__
+from guf.conventions import UNITS
+from guf.kinematics import COMMAND_FIELDS, WingCommand
+from guf.plant import (REC_ANG, REC_F, REC_PHASE, REC_SIZE, REC_T, REC_Y, STATUS, FlyPlant, PlantState, euler_zyx,
+                       initial_state, record_row)
+
+JOINTS = ["stroke", "stroke_rate", "stroke_acc", "deviation", "deviation_rate", "deviation_acc", "rotation",
+          "rotation_rate", "rotation_acc", "stroke_plane"]
+
+
+def records_to_dataset(rec: np.ndarray, commands: np.ndarray, attrs: dict) -> xr.Dataset:
+    """Named, unit-carrying Dataset from plant records (n, REC_SIZE) and per-row commands (n, 7)."""
+    t = rec[:, REC_T]
+    y = rec[:, REC_Y:REC_Y + 13]
+    F = rec[:, REC_F:REC_F + 18]
+    ang = rec[:, REC_ANG:REC_ANG + 20].reshape(-1, 2, 10)
+    eul = euler_zyx(y[:, 3:7])
+    axis = ["x", "y", "z"]
+    wing = ["left", "right"]
+    ds = xr.Dataset(
+        {
+            "position": (("time", "axis"), y[:, 0:3], {"units": "mm", "long_name": "body CG position, world frame"}),
+            "quaternion": (("time", "quat"), y[:, 3:7], {"units": "1", "long_name": "attitude R_WB, scalar first"}),
+            "velocity": (("time", "axis"), y[:, 7:10], {"units": "m/s", "long_name": "body CG velocity, world frame"}),
+            "omega": (("time", "axis"), y[:, 10:13], {"units": "rad/ms", "long_name": "body angular velocity, body frame"}),
+            "roll": ("time", eul[:, 0], {"units": "rad", "long_name": "roll, z-y-x Euler angles"}),
+            "pitch": ("time", eul[:, 1], {"units": "rad", "long_name": "pitch, positive nose down"}),
+            "yaw": ("time", eul[:, 2], {"units": "rad", "long_name": "yaw, z-y-x Euler angles"}),
+            "wing_phase": ("time", rec[:, REC_PHASE], {"units": "cycles", "long_name": "integrated wing phase"}),
+            "joint": (("time", "wing", "joint_quantity"), ang,
+                      {"units": "rad, rad/ms, rad/ms^2", "long_name": "wing joint angles, rates and accelerations"}),
+            "stroke": (("time", "wing"), ang[:, :, 0], {"units": "rad", "long_name": "stroke angle, positive backwards"}),
+            "deviation": (("time", "wing"), ang[:, :, 3], {"units": "rad", "long_name": "deviation angle, tip up"}),
+            "rotation": (("time", "wing"), ang[:, :, 6], {"units": "rad", "long_name": "wing rotation angle"}),
+            "force_wing": (("time", "wing", "axis"), F[:, 0:6].reshape(-1, 2, 3),
+                           {"units": "mN", "long_name": "aerodynamic force on each wing, body frame"}),
+            "moment_wing": (("time", "wing", "axis"), F[:, 6:12].reshape(-1, 2, 3),
+                            {"units": "uN*m", "long_name": "aerodynamic moment of each wing about the body CG, body frame"}),
+            "force_body": (("time", "axis"), F[:, 12:15], {"units": "mN", "long_name": "body drag, body frame"}),
+            "moment_body": (("time", "axis"), F[:, 15:18],
+                            {"units": "uN*m", "long_name": "body aerodynamic moment about the CG, body frame"}),
+            "command": (("time", "command_field"), commands, {"units": "1/ms (frequency), rad, 1",
+                                                              "long_name": "wing command (actuation modes)"}),
+        },
+        coords={
+            "time": ("time", t, {"units": "ms"}),
+            "axis": axis,
+            "wing": wing,
+            "quat": ["w", "x", "y", "z"],
+            "joint_quantity": JOINTS,
+            "command_field": list(COMMAND_FIELDS),
+        },
+        attrs={"guf_version": __version__, "units": json.dumps(UNITS), **attrs},
+    )
+    return ds
+
+
+def fly(plant: FlyPlant, command: WingCommand, duration_ms: float, state: PlantState | None = None,
+        progress: bool = True, chunk_ms: float = 5.0) -> xr.Dataset:
+    """Open-loop flight for ``duration_ms`` under a held ``command``.
+
+    Returns a Dataset of the state and forces at every integration step (and
+    the final state). If the run diverges, it stops there and the Dataset's
+    attributes ``status`` and ``status_message`` say when and why; the data up
+    to that point are kept.
+    """
+    if not (np.isfinite(duration_ms) and duration_ms > 0):
+        raise ValueError(f"duration_ms must be a positive number, got {duration_ms!r}")
+    state = initial_state() if state is None else state
+    plant.check_state(state)
+    dt = plant.dt(command.frequency)
+    n_total = int(math.ceil(duration_ms / dt - 1e-9))
+    chunk = max(1, int(round(chunk_ms / dt)))
+    rows = []
+    status = 0
+    done = 0
+    with tqdm(total=round(n_total * dt, 3), unit="ms", desc="flying", delay=1.0, disable=not progress,
+              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} ms simulated [{elapsed}<{remaining}]") as bar:
+        while done < n_total and status == 0:
+            n = min(chunk, n_total - done)
+            rec, status = plant.step(state, command, n, record=True)
+            rows.append(rec)
+            done += rec.shape[0]
+            bar.update(rec.shape[0] * dt)
+    rows.append(record_row(plant, state, command)[None, :])
+    rec = np.concatenate(rows)
+    cmds = np.repeat(command.as_array()[None, :], rec.shape[0], axis=0)
+    msg = "completed" if status == 0 else (f"diverged at t = {state.t:.3f} ms: {STATUS[status]} "
+                                           f"(|v| = {np.linalg.norm(state.y[7:10]):.3g} m/s, "
+                                           f"|omega| = {np.linalg.norm(state.y[10:13]):.3g} rad/ms)")
+    attrs = {
+        "status": STATUS[status],
+        "status_message": msg,
+        "config": json.dumps({
+            "model": plant.model.config(),
+            "plant": {"longitudinal": plant.longitudinal, "steps_per_beat": plant.steps_per_beat,
+                      "method": plant.method, "ramp": plant.ramp, "gravity": plant.gravity,
+                      "aerodynamics": plant.aerodynamics, "wind_W_m_s": list(plant.wind_W)},
+            "command": asdict(command),
+            "duration_ms": duration_ms,
+        }, default=float),
+    }
+    return records_to_dataset(rec, cmds, attrs)
