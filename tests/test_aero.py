@@ -166,38 +166,62 @@ def test_stroking_strip_equals_translating_strip():
     np.testing.assert_allclose(P[0, 0], hinge + R0 * R[:, 1], atol=1e-15)
 
 
-@pytest.mark.parametrize("alpha_deg", [17.0, 45.0, 73.0, 107.0, 135.0, 163.0])
-def test_rotational_force_closed_form(alpha_deg):
-    """A strip translating at U while pitching about its span feels C_rot rho U w c^2 dr
-    along the wing normal, w the pitch-up rate relative to the edge that leads in the flow
-    (alpha_dot for alpha < 90 deg, -alpha_dot beyond): pitching up adds to the normal force
-    of translation, pitching down subtracts (Sane & Dickinson 2002). The mirror wing gets
-    the mirror force; lift and drag are unchanged (1e-12 relative)."""
+def _pitching_strip(alpha_deg, adot, U=0.6, c_rot=0.75):
+    """Strip translating at U along e with the chord at alpha, pitching at alpha_dot = adot
+    (rotation about -s increases alpha). Returns forces with and without the pitching,
+    the frame, the flow and the side of the translational normal force."""
     rng = np.random.default_rng(int(alpha_deg) + 100)
     Q = Rotation.random(random_state=rng).as_matrix()
-    alpha = math.radians(alpha_deg)
-    R, e, up = _plate_frame(alpha, Q)
-    U, adot, c_rot = 0.6, 0.4, 0.75
-    s, n = R[:, 1], R[:, 0]
+    R, e, _ = _plate_frame(math.radians(alpha_deg), Q)
     aero = A.Aero(rotational=c_rot)
     F0, _ = _strip_forces(R, U * e, aero=aero)
-    normal_force_side = np.sign((F0[0, 0, 0] + F0[0, 0, 1]) @ n) * n  # where the translational force pushes
-    pitch_up = adot if alpha_deg < 90.0 else -adot
-    # increasing alpha = rotating the chord from e_z towards e_x = about -s
-    w_rel = -adot * s
-    Fs, _ = _strip_forces(R, U * e, w_rel=w_rel, aero=aero)
-    expected = c_rot * RHO * U * pitch_up * C0**2 * DR0 * normal_force_side
-    scale = np.abs(expected).max()
-    np.testing.assert_allclose(Fs[0, 0, 2], expected, rtol=0, atol=1e-12 * scale)
+    Fs, _ = _strip_forces(R, U * e, w_rel=-adot * R[:, 1], aero=aero)
+    n = R[:, 0]
+    normal_force_side = np.sign((F0[0, 0, 0] + F0[0, 0, 1]) @ n) * n
+    return Fs[0, 0], F0[0, 0], R, U * e, normal_force_side
+
+
+@pytest.mark.parametrize("alpha_deg", [17.0, 45.0, 73.0, 107.0, 135.0, 163.0])
+def test_rotational_force_magnitude_and_sense(alpha_deg):
+    """Sane & Dickinson 2002: a strip translating at U while pitching at w about its span
+    feels |F_rot| = C_rot rho U |w| c^2 dr, perpendicular to the span; pitching up
+    relative to the edge that leads in the flow (alpha_dot for alpha < 90 deg,
+    -alpha_dot beyond) adds to the translational normal force, pitching down subtracts
+    (F_rot . n_F has the sign of the pitch-up rate); F_rot is odd in the rate; lift and
+    drag are unchanged; the mirror wing gets the mirror force (1e-12 relative)."""
+    U, adot, c_rot = 0.6, 0.4, 0.75
+    F, F0, R, V, n_F = _pitching_strip(alpha_deg, adot, U, c_rot)
+    Fd, _, _, _, _ = _pitching_strip(alpha_deg, -adot, U, c_rot)
+    mag = c_rot * RHO * U * adot * C0**2 * DR0
+    rot = F[2]
+    assert np.linalg.norm(rot) == pytest.approx(mag, rel=1e-12)
+    assert abs(rot @ R[:, 1]) <= 1e-12 * mag
+    pitch_up = 1.0 if alpha_deg < 90.0 else -1.0
+    assert pitch_up * (rot @ n_F) > 0.1 * mag
+    np.testing.assert_allclose(Fd[2], -rot, rtol=0, atol=1e-12 * mag)
+    np.testing.assert_allclose(F[:2], F0[:2], rtol=0, atol=1e-12 * mag)
     if alpha_deg < 90.0:
         # the normal force of a leading-edge-first plate is on the lift side
-        np.testing.assert_allclose(normal_force_side, Q @ [-math.sin(alpha), 0.0, math.cos(alpha)], atol=1e-15)
-    Fd, _ = _strip_forces(R, U * e, w_rel=+adot * s, aero=aero)
-    np.testing.assert_allclose(Fd[0, 0, 2], -expected, rtol=0, atol=1e-12 * scale)
-    # right wing: mirrored pose, mirrored flow
-    Fm, _ = _strip_forces(mirror_rotation(R), mirror_point(U * e), w_rel=mirror_axial(w_rel), aero=aero)
-    np.testing.assert_allclose(Fm[0, 0, 2], mirror_point(expected), rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(Fs[0, 0, :2], F0[0, 0, :2], rtol=0, atol=1e-12 * scale)
+        lift_side = np.cross(R[:, 1], R[:, 2]) * -1.0  # -n: away from the windward face
+        np.testing.assert_allclose(n_F, lift_side, atol=1e-15)
+    Fm, _ = _strip_forces(mirror_rotation(R), mirror_point(V), w_rel=mirror_axial(-adot * R[:, 1]),
+                          aero=A.Aero(rotational=c_rot))
+    np.testing.assert_allclose(Fm[0, 0, 2], mirror_point(rot), rtol=0, atol=1e-12 * mag)
+
+
+@pytest.mark.parametrize("alpha_deg", [17.0, 45.0, 73.0, 90.0, 107.0, 135.0, 163.0])
+def test_rotational_force_direction_is_kutta_joukowski(alpha_deg):
+    """guf's documented direction (aero module docstring): the Kutta-Joukowski force of the
+    rotational circulation Gamma = C_rot w_s c^2 s, F_rot = C_rot rho w_s c^2 dr (s x V_c):
+    perpendicular to the flow, continuous through alpha = 90 deg (1e-12 relative).
+    (fmech and Sane & Dickinson 2002 put it along the wing normal instead.)"""
+    U, adot, c_rot = 0.6, 0.4, 0.75
+    F, _, R, V, _ = _pitching_strip(alpha_deg, adot, U, c_rot)
+    s = R[:, 1]
+    w_s = -adot  # w_rel = -adot s
+    expected = c_rot * RHO * w_s * C0**2 * DR0 * np.cross(s, V)
+    np.testing.assert_allclose(F[2], expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    assert abs(F[2] @ V) <= 1e-12 * np.linalg.norm(expected) * U
 
 
 def test_added_mass_closed_form():

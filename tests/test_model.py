@@ -153,13 +153,13 @@ def test_average_converges_with_n_phase_dickinson():
 
 
 def test_average_convergence_in_forward_flight():
-    """With body speed the integrand is not smooth: |V_c| passes through zero on some strips
-    (kinks) and the rotational force flips sign where alpha crosses 90 deg (jumps), so the
-    average converges only algebraically. Documented bound: 200 and 400 phases agree to
-    2e-3 relative at 0.3-1 m/s (measured <= 3.2e-4), and to 1e-6 with the rotational
-    force off (measured <= 1.2e-7)."""
+    """With body speed |V_c| passes through zero on some strips near stroke reversal, a kink
+    in the integrand, so the average converges algebraically rather than spectrally; the
+    forces must still be continuous in the phase (no jump, e.g. of the rotational force at
+    alpha = 90 deg, which would give ~1e-4). Bound: 200 and 400 phases agree to 1e-6
+    relative at 0.3-1 m/s, rotational force on or off (measured <= 1.2e-7)."""
     cmd = WingCommand.from_edge(220.0, mean_stroke_deg=5.0)
-    for rot, tol in ((0.75, 2e-3), (0.0, 1e-6)):
+    for rot, tol in ((0.75, 1e-6), (0.0, 1e-6)):
         model = _model("fmech", rotational=rot)
         for v in ((0.3, 0.0, 0.0), (0.3, 0.0, -0.2), (1.0, 0.0, 0.0)):
             F2, _ = _wings(averaged_wrench(model, cmd, v_W=v, theta=0.2, n_phase=200))

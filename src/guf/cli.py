@@ -89,6 +89,57 @@ def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_d
         click.echo(f"{part:<18}{F[0]:>11.5f}{F[1]:>11.5f}{F[2]:>11.5f}{M[1]:>11.6f}")
 
 
+@app.command("fly")
+@click.option("--duration-ms", type=float, default=200.0, show_default=True, help="Simulated time (ms).")
+@click.option("--frequency-hz", type=float, default=220.0, show_default=True, help="Wingbeat frequency f (Hz).")
+@click.option("--mean-stroke-deg", type=float, default=0.0, show_default=True,
+              help="Mean stroke angle offset (deg, positive = backwards).")
+@click.option("--pitch-deg", type=float, default=0.0, show_default=True, help="Initial pitch (deg, positive nose down).")
+@click.option("--speed-m-s", type=float, default=0.0, show_default=True, help="Initial forward speed (m/s).")
+@click.option("--hover", is_flag=True,
+              help="Start from the hover trim (its frequency, mean stroke and pitch; steady flapping, no ramp).")
+@click.option("--longitudinal", is_flag=True, help="Hold the fly in the x-z plane (as the paper).")
+@click.option("--steps-per-beat", type=click.IntRange(4, 100000), default=100, show_default=True,
+              help="Integration steps per wingbeat.")
+@click.option("--method", type=click.Choice(["rk4", "rk2", "euler"]), default="rk4", show_default=True)
+@click.option("--ramp/--no-ramp", default=True, show_default=True, help="fmech's start-up ramp of the wing motion.")
+@click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True)
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on long runs.")
+def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, hover, longitudinal, steps_per_beat,
+            method, ramp, coefficients, out, progress):
+    """Open-loop flight under a held wing command: DIR/trajectory.nc and DIR/trajectory.png."""
+    import math
+
+    from guf.errors import EnvelopeError
+    from guf.forces import check_state, hover_trim
+    from guf.io import atomic_write_netcdf
+    from guf.kinematics import WingCommand
+    from guf.plant import FlyPlant, initial_state
+    from guf.plots import plot_trajectory
+    from guf.simulate import fly
+
+    if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
+        raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
+    check_state(speed_m_s, 0.0, pitch_deg)
+    model = _model(coefficients, 20)
+    if hover:
+        trim = hover_trim(model)
+        if not trim.found:
+            raise GufError(trim.message)
+        cmd, pitch, ramp = trim.command, trim.pitch, False
+    else:
+        cmd, pitch = WingCommand.from_edge(frequency_hz=frequency_hz, mean_stroke_deg=mean_stroke_deg), math.radians(pitch_deg)
+    plant = FlyPlant(model=model, longitudinal=longitudinal, steps_per_beat=steps_per_beat, method=method, ramp=ramp)
+    ds = fly(plant, cmd, duration_ms, initial_state(velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_netcdf(out / "trajectory.nc", ds)
+    plot_trajectory(ds, out / "trajectory.png")
+    click.echo(f"{ds.attrs['status_message']}; wrote {out / 'trajectory.nc'} and {out / 'trajectory.png'}")
+    if ds.attrs["status"] != "ok":
+        sys.exit(1)
+
+
 @report.command("forces")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("results/forces"), show_default=True,
               help="Output folder.")
