@@ -144,7 +144,7 @@ def test_cli_fly_writes_netcdf_with_units_and_config(tmp_path):
     assert ds["position"].attrs["units"] == "mm" and ds["time"].attrs["units"] == "ms"
     cfg = json.loads(ds.attrs["config"])
     assert cfg["plant"]["longitudinal"] is True and cfg["command"]["frequency"] == pytest.approx(0.22)
-    assert ds.sizes["time"] >= 20 * 0.22 * 100
+    assert ds.sizes["time"] == pytest.approx(20 * 0.22 * cfg["plant"]["steps_per_beat"] + 1, abs=1)
     for v in ("force_wing", "moment_wing", "force_body", "stroke", "command", "quaternion"):
         assert v in ds and "units" in ds[v].attrs
     ds.close()

@@ -200,7 +200,12 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
     return px, py, pz, Lx, Ly, Lz, Dx, Dy, Dz, Rx, Ry, Rz, Ax, Ay, Az
 
 
-@njit(cache=True)
+#: fast-math flags for the strip reduction: reassociation lets LLVM vectorise the loop over strips;
+#: no 'nnan'/'ninf', so non-finite inputs still propagate (and are caught by the integrator).
+FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
                 F, M):
     """Total aerodynamic force F (2,3) and moment about the body CG M (2,3), in B, per wing.
@@ -262,45 +267,65 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
                     e2 = e
         S_c = S_v = S_vr = S_n = S_k = S_kr = 0.0  # force weights of c_hat, A_c, B, n, s x A_c, s x B
         T_c = T_v = T_vr = T_n = T_k = T_kr = 0.0  # the same weighted by r (moment arm along s)
-        for i in range(r.shape[0]):
-            ri = r[i]
-            ci = c[i]
-            q0 = ci * dr[i]
-            U2 = a2 + ri * (2.0 * ab + ri * b2)
-            wc = wv = wn = wk = 0.0
-            if U2 > 1e-300:
+        am = 1.0 if added_mass else 0.0
+        half_rho = 0.5 * rho
+        if coef_id == 0:
+            # fmech set: branch-free loop (vectorisable); U = 0 gives zero forces through q = 0
+            for i in range(r.shape[0]):
+                ri = r[i]
+                ci = c[i]
+                q0 = ci * dr[i]
+                U2 = a2 + ri * (2.0 * ab + ri * b2)
                 U = math.sqrt(U2)
-                ca = (ac + ri * bc) / U
-                if ca > 1.0:
-                    ca = 1.0
-                elif ca < -1.0:
-                    ca = -1.0
-                q = 0.5 * rho * q0 * U2
-                if coef_id == 0:
-                    kl = q * 3.3207 * ca
-                    cd = 3.1670 * (1.0 - ca * ca) + 0.4123
-                else:
+                inv = 1.0 / max(U, 1e-150)
+                ca = min(max((ac + ri * bc) * inv, -1.0), 1.0)
+                q = half_rho * q0 * U2
+                wc = q * 3.3207 * ca
+                wv = -(wc * ca + q * (3.1670 * (1.0 - ca * ca) + 0.4123)) * inv
+                wk = c_rot * rho * oms * ci * q0
+                wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
+                S_c += wc
+                S_v += wv
+                S_vr += wv * ri
+                S_n += wn
+                S_k += wk
+                S_kr += wk * ri
+                T_c += wc * ri
+                T_v += wv * ri
+                T_vr += wv * ri * ri
+                T_n += wn * ri
+                T_k += wk * ri
+                T_kr += wk * ri * ri
+        else:
+            for i in range(r.shape[0]):
+                ri = r[i]
+                ci = c[i]
+                q0 = ci * dr[i]
+                U2 = a2 + ri * (2.0 * ab + ri * b2)
+                wc = wv = 0.0
+                if U2 > 1e-300:
+                    U = math.sqrt(U2)
+                    ca = min(max((ac + ri * bc) / U, -1.0), 1.0)
+                    q = half_rho * q0 * U2
                     cl, cd = force_coefficients(math.acos(ca), coef_id)
                     sa2 = 1.0 - ca * ca
                     kl = q * cl / math.sqrt(sa2) if sa2 > 1e-300 else 0.0
-                wc = kl
-                wv = -(kl * ca + q * cd) / U
+                    wc = kl
+                    wv = -(kl * ca + q * cd) / U
                 wk = c_rot * rho * oms * ci * q0
-            if added_mass:
-                d = -(0.5 - axis_frac) * ci
-                wn -= rho * 0.25 * math.pi * ci * q0 * (ri * e1 + d * e2)
-            S_c += wc
-            S_v += wv
-            S_vr += wv * ri
-            S_n += wn
-            T_c += wc * ri
-            T_v += wv * ri
-            T_vr += wv * ri * ri
-            T_n += wn * ri
-            S_k += wk
-            S_kr += wk * ri
-            T_k += wk * ri
-            T_kr += wk * ri * ri
+                wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
+                S_c += wc
+                S_v += wv
+                S_vr += wv * ri
+                S_n += wn
+                S_k += wk
+                S_kr += wk * ri
+                T_c += wc * ri
+                T_v += wv * ri
+                T_vr += wv * ri * ri
+                T_n += wn * ri
+                T_k += wk * ri
+                T_kr += wk * ri * ri
         fx = S_c * cx + S_v * Ax + S_vr * Bx + S_n * nx + S_k * SAx + S_kr * SBx
         fy = S_c * cy + S_v * Ay + S_vr * By + S_n * ny + S_k * SAy + S_kr * SBy
         fz = S_c * cz + S_v * Az + S_vr * Bz + S_n * nz + S_k * SAz + S_kr * SBz
@@ -390,10 +415,11 @@ def body_wrench(v_B, eP, eN, rho, S, L, CN, CP, a, b, F, M):
         F[i] = k * (CP * vP * eP[i] + CN * vperp)
         M[i] = 0.0
     w2 = vN * vN + vY * vY
-    if v2 <= 0.0 or w2 <= 0.0:
+    if v2 <= 0.0:
         return
-    cos2 = vN * vN / w2
-    sin2 = vY * vY / w2
+    # flow exactly along the long axis lies in the x-z plane: the in-plane limit
+    cos2 = vN * vN / w2 if w2 > 0.0 else 1.0
+    sin2 = vY * vY / w2 if w2 > 0.0 else 0.0
     ap = math.atan2(vN, vP)
     ay = math.atan2(vY, vP)
     cmp_ = 0.0
@@ -415,14 +441,15 @@ def body_wrench_reference(v_B, body: Body, rho: float):
     v = np.linalg.norm(v_B)
     F = -0.5 * rho * body.area * v * (body.drag_parallel * vP * eP + body.drag_normal * (v_B - vP * eP))
     M = np.zeros(3)
-    if v > 0 and (vN**2 + vY**2) > 0:
+    if v > 0:
         k = np.arange(1, 5)
         ap, ay = math.atan2(vN, vP), math.atan2(vY, vP)
         cmp_ = np.dot(body.moment_sin, np.sin(k * ap)) + np.dot(body.moment_cos, np.cos(k * ap))
         cmy = np.dot(body.moment_sin, np.sin(k * ay))
         q = 0.5 * rho * body.area * body.length * v**2
         w2 = vN**2 + vY**2
-        M = q * (cmp_ * vN**2 / w2 * np.array([0.0, 1.0, 0.0]) - cmy * vY**2 / w2 * eN)
+        cos2, sin2 = (vN**2 / w2, vY**2 / w2) if w2 > 0 else (1.0, 0.0)
+        M = q * (cmp_ * cos2 * np.array([0.0, 1.0, 0.0]) - cmy * sin2 * eN)
     return F, M
 
 
@@ -461,7 +488,7 @@ class AeroArrays:
             r=st.r, c=st.c, dr=st.dr, rho=morph.air.density, coef_id=aero.coef_id,
             c_rot=float(aero.rotational), added_mass=bool(aero.added_mass),
             axis_frac=morph.wing.axis_chord_fraction, body_on=bool(aero.body),
-            eP=b.axis_parallel_B, eN=b.axis_normal_B, S=b.area, L=b.length,
+            eP=np.array(b.axis_parallel_B), eN=np.array(b.axis_normal_B), S=b.area, L=b.length,
             CN=b.drag_normal, CP=b.drag_parallel,
             cm_a=np.array(b.moment_sin), cm_b=np.array(b.moment_cos),
         )

@@ -99,7 +99,7 @@ def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_d
 @click.option("--hover", is_flag=True,
               help="Start from the hover trim (its frequency, mean stroke and pitch; steady flapping, no ramp).")
 @click.option("--longitudinal", is_flag=True, help="Hold the fly in the x-z plane (as the paper).")
-@click.option("--steps-per-beat", type=click.IntRange(4, 100000), default=100, show_default=True,
+@click.option("--steps-per-beat", type=click.IntRange(4, 100000), default=40, show_default=True,
               help="Integration steps per wingbeat.")
 @click.option("--method", type=click.Choice(["rk4", "rk2", "euler"]), default="rk4", show_default=True)
 @click.option("--ramp/--no-ramp", default=True, show_default=True, help="fmech's start-up ramp of the wing motion.")

@@ -233,8 +233,8 @@ def gravity_wrench(R_WB, m_b, m_w, c, g, F_out, M_out):
 
 
 @njit(cache=True)
-def _cholesky_solve(A, b, n, x):
-    """Solve A x = b for the leading n x n SPD block of A (overwritten with its factor)."""
+def cholesky_factor(A, n):
+    """Cholesky factor L (lower triangle, in place) of the leading n x n SPD block of A."""
     for j in range(n):
         s = A[j, j]
         for k in range(j):
@@ -248,16 +248,28 @@ def _cholesky_solve(A, b, n, x):
             for k in range(j):
                 s -= A[i, k] * A[j, k]
             A[i, j] = s / d
+
+
+@njit(cache=True)
+def cholesky_solve(L, b, n, x):
+    """Solve L L^T x = b with L from :func:`cholesky_factor`."""
     for i in range(n):
         s = b[i]
         for k in range(i):
-            s -= A[i, k] * x[k]
-        x[i] = s / A[i, i]
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for k in range(i + 1, n):
-            s -= A[k, i] * x[k]
-        x[i] = s / A[i, i]
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _cholesky_solve(A, b, n, x):
+    """Solve A x = b for the leading n x n SPD block of A (overwritten with its factor)."""
+    cholesky_factor(A, n)
+    cholesky_solve(A, b, n, x)
 
 
 # ---------------------------------------------------------------------------
@@ -278,15 +290,27 @@ def mass_matrix_rhs(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B,
     A_out: (6,6) mass matrix (mg, mg*mm, mg*mm^2 blocks); b_out: (6,) rhs.
     """
     c = np.empty((2, 3))
-    wing_cgs(R, cg_w, hinge, c)
-    rho = np.empty(3)
-    cd = np.empty(3)
-    cdd = np.empty(3)
-    t1 = np.empty(3)
-    t2 = np.empty(3)
-    beta = np.empty(3)
-    Om = np.empty(3)
-    J = np.empty((3, 3))
+    J = np.empty((2, 3, 3))
+    mass_matrix_rhs_ws(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A_out, b_out, c, J)
+
+
+@njit(cache=True)
+def mass_matrix_rhs_ws(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A_out, b_out, c, J):
+    """:func:`mass_matrix_rhs` with caller-provided work arrays c (2,3) and J (2,3,3): no allocation."""
+    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c, J)
+    rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b_out)
+
+
+@njit(cache=True)
+def mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c_out, J_out):
+    """The 6x6 mass matrix A of x = (a, domega): it depends on the wing poses only.
+
+    Also returns the wing CGs c_out (2,3) relative to the body CG in B and the
+    wing inertias J_out (2,3,3) about their CGs in B, which :func:`rhs` needs.
+    Blocks: A[0:3,0:3] = m 1; A[0:3,3:6] = -sum m_w [c_i]x; A[3:6,0:3] = sum m_w [c_i]x;
+    A[3:6,3:6] = I_b + sum (J_i + m_w (|c_i|^2 1 - c_i c_i^T)).
+    """
+    wing_cgs(R, cg_w, hinge, c_out)
     m = m_b + 2.0 * m_w
     for i in range(6):
         for j in range(6):
@@ -295,68 +319,121 @@ def mass_matrix_rhs(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B,
         A_out[i, i] = m
         for j in range(3):
             A_out[3 + i, 3 + j] = I_b[i, j]
-    # body: b_ang = M_ext - omega x I_b omega
-    _matvec(I_b, omega_B, t1)
-    _cross(omega_B, t1, t2)
-    for k in range(3):
-        b_out[k] = F_ext_B[k]
-        b_out[3 + k] = M_ext_B[k] - t2[k]
     for i in range(2):
-        ci = c[i]
-        for k in range(3):
-            rho[k] = ci[k] - hinge[i, k]
-        # cdot = w x rho; cddot = dw x rho + w x cdot
-        _cross(w[i], rho, cd)
-        _cross(dw[i], rho, cdd)
-        _cross(w[i], cd, t1)
-        for k in range(3):
-            cdd[k] += t1[k]
-        # beta = omega x (omega x c) + 2 omega x cdot + cddot
-        _cross(omega_B, ci, t1)
-        _cross(omega_B, t1, beta)
-        _cross(omega_B, cd, t1)
-        for k in range(3):
-            beta[k] += 2.0 * t1[k] + cdd[k]
-        # coupling blocks: A[0:3, 3:6] = -m_w [c]x, A[3:6, 0:3] = m_w [c]x
-        cx, cy, cz = ci[0], ci[1], ci[2]
-        A_out[0, 4] -= m_w * (-cz)
+        cx, cy, cz = c_out[i, 0], c_out[i, 1], c_out[i, 2]
+        A_out[0, 4] += m_w * cz
         A_out[0, 5] -= m_w * cy
         A_out[1, 3] -= m_w * cz
-        A_out[1, 5] -= m_w * (-cx)
-        A_out[2, 3] -= m_w * (-cy)
+        A_out[1, 5] += m_w * cx
+        A_out[2, 3] += m_w * cy
         A_out[2, 4] -= m_w * cx
-        A_out[3, 1] += m_w * (-cz)
+        A_out[3, 1] -= m_w * cz
         A_out[3, 2] += m_w * cy
         A_out[4, 0] += m_w * cz
-        A_out[4, 2] += m_w * (-cx)
-        A_out[5, 0] += m_w * (-cy)
+        A_out[4, 2] -= m_w * cx
+        A_out[5, 0] -= m_w * cy
         A_out[5, 1] += m_w * cx
-        # rotational block: J + m_w (|c|^2 1 - c c^T)
-        _rotate_inertia(R[i], I_w[i], J)
+        for r in range(3):
+            for q in range(3):
+                sm = 0.0
+                for k in range(3):
+                    for l in range(3):
+                        sm += R[i, r, k] * I_w[i, k, l] * R[i, q, l]
+                J_out[i, r, q] = sm
         cc = cx * cx + cy * cy + cz * cz
         for r in range(3):
-            for s in range(3):
-                A_out[3 + r, 3 + s] += J[r, s] - m_w * ci[r] * ci[s]
+            for q in range(3):
+                A_out[3 + r, 3 + q] += J_out[i, r, q] - m_w * c_out[i, r] * c_out[i, q]
             A_out[3 + r, 3 + r] += m_w * cc
-        # rhs, linear: - m_w beta
+
+
+@njit(cache=True)
+def rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b_out):
+    """Right-hand side b (6,) of A x = b, from :func:`mass_matrix`'s c and J (scalar arithmetic).
+
+    b_lin = F_ext - sum m_w beta_i; b_ang = M_ext - omega x I_b omega
+    - sum [m_w c_i x beta_i + J_i (dw_i + omega x w_i) + Om_i x J_i Om_i], with
+    beta_i = omega x (omega x c_i) + 2 omega x cdot_i + cddot_i.
+    """
+    ox, oy, oz = omega_B[0], omega_B[1], omega_B[2]
+    lx = I_b[0, 0] * ox + I_b[0, 1] * oy + I_b[0, 2] * oz
+    ly = I_b[1, 0] * ox + I_b[1, 1] * oy + I_b[1, 2] * oz
+    lz = I_b[2, 0] * ox + I_b[2, 1] * oy + I_b[2, 2] * oz
+    b0, b1, b2 = F_ext_B[0], F_ext_B[1], F_ext_B[2]
+    b3 = M_ext_B[0] - (oy * lz - oz * ly)
+    b4 = M_ext_B[1] - (oz * lx - ox * lz)
+    b5 = M_ext_B[2] - (ox * ly - oy * lx)
+    for i in range(2):
+        cx, cy, cz = c[i, 0], c[i, 1], c[i, 2]
+        rx, ry, rz = cx - hinge[i, 0], cy - hinge[i, 1], cz - hinge[i, 2]
+        wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
+        ax, ay, az = dw[i, 0], dw[i, 1], dw[i, 2]
+        # cdot = w x rho; cddot = dw x rho + w x cdot
+        dx, dy, dz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+        ex = ay * rz - az * ry + (wy * dz - wz * dy)
+        ey = az * rx - ax * rz + (wz * dx - wx * dz)
+        ez = ax * ry - ay * rx + (wx * dy - wy * dx)
+        # beta = omega x (omega x c) + 2 omega x cdot + cddot
+        tx, ty, tz = oy * cz - oz * cy, oz * cx - ox * cz, ox * cy - oy * cx
+        btx = oy * tz - oz * ty + 2.0 * (oy * dz - oz * dy) + ex
+        bty = oz * tx - ox * tz + 2.0 * (oz * dx - ox * dz) + ey
+        btz = ox * ty - oy * tx + 2.0 * (ox * dy - oy * dx) + ez
+        b0 -= m_w * btx
+        b1 -= m_w * bty
+        b2 -= m_w * btz
+        b3 -= m_w * (cy * btz - cz * bty)
+        b4 -= m_w * (cz * btx - cx * btz)
+        b5 -= m_w * (cx * bty - cy * btx)
+        # J (dw + omega x w)
+        ux = ax + (oy * wz - oz * wy)
+        uy = ay + (oz * wx - ox * wz)
+        uz = az + (ox * wy - oy * wx)
+        b3 -= J[i, 0, 0] * ux + J[i, 0, 1] * uy + J[i, 0, 2] * uz
+        b4 -= J[i, 1, 0] * ux + J[i, 1, 1] * uy + J[i, 1, 2] * uz
+        b5 -= J[i, 2, 0] * ux + J[i, 2, 1] * uy + J[i, 2, 2] * uz
+        # Om x J Om
+        Ox, Oy, Oz = ox + wx, oy + wy, oz + wz
+        hx = J[i, 0, 0] * Ox + J[i, 0, 1] * Oy + J[i, 0, 2] * Oz
+        hy = J[i, 1, 0] * Ox + J[i, 1, 1] * Oy + J[i, 1, 2] * Oz
+        hz = J[i, 2, 0] * Ox + J[i, 2, 1] * Oy + J[i, 2, 2] * Oz
+        b3 -= Oy * hz - Oz * hy
+        b4 -= Oz * hx - Ox * hz
+        b5 -= Ox * hy - Oy * hx
+    b_out[0], b_out[1], b_out[2], b_out[3], b_out[4], b_out[5] = b0, b1, b2, b3, b4, b5
+
+
+@njit(cache=True)
+def factor_mass_matrix(A, longitudinal, L3):
+    """Cholesky-factor A in place (6 DOF) or its x, z, pitch block into L3 (3,3) (longitudinal)."""
+    if longitudinal:
+        for i in range(3):
+            for j in range(3):
+                L3[i, j] = A[2 * i, 2 * j]
+        cholesky_factor(L3, 3)
+    else:
+        cholesky_factor(A, 6)
+
+
+@njit(cache=True)
+def solve_factored(L6, L3, b, longitudinal, a_out, domega_out):
+    """Accelerations from a factored mass matrix (:func:`factor_mass_matrix`) and a rhs b (6,)."""
+    x0 = x1 = x2 = x3 = x4 = x5 = 0.0
+    if longitudinal:
+        # forward, back substitution on the 3x3 block (rows/cols 0, 2, 4)
+        y0 = b[0] / L3[0, 0]
+        y1 = (b[2] - L3[1, 0] * y0) / L3[1, 1]
+        y2 = (b[4] - L3[2, 0] * y0 - L3[2, 1] * y1) / L3[2, 2]
+        x4 = y2 / L3[2, 2]
+        x2 = (y1 - L3[2, 1] * x4) / L3[1, 1]
+        x0 = (y0 - L3[1, 0] * x2 - L3[2, 0] * x4) / L3[0, 0]
+        a_out[0], a_out[1], a_out[2] = x0, 0.0, x2
+        domega_out[0], domega_out[1], domega_out[2] = 0.0, x4, 0.0
+    else:
+        xs = np.empty(6)
+        cholesky_solve(L6, b, 6, xs)
         for k in range(3):
-            b_out[k] -= m_w * beta[k]
-        # rhs, angular: - m_w c x beta - J (dw + omega x w) - Om x J Om
-        _cross(ci, beta, t1)
-        for k in range(3):
-            b_out[3 + k] -= m_w * t1[k]
-        _cross(omega_B, w[i], t1)
-        for k in range(3):
-            t1[k] += dw[i, k]
-        _matvec(J, t1, t2)
-        for k in range(3):
-            b_out[3 + k] -= t2[k]
-        for k in range(3):
-            Om[k] = omega_B[k] + w[i, k]
-        _matvec(J, Om, t1)
-        _cross(Om, t1, t2)
-        for k in range(3):
-            b_out[3 + k] -= t2[k]
+            a_out[k] = xs[k]
+            domega_out[k] = xs[3 + k]
 
 
 @njit(cache=True)
@@ -372,24 +449,13 @@ def body_accelerations(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext
     """
     A = np.empty((6, 6))
     b = np.empty(6)
-    mass_matrix_rhs(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A, b)
-    x = np.zeros(6)
-    if longitudinal:
-        Ar = np.empty((3, 3))
-        br = np.empty(3)
-        xr = np.empty(3)
-        for i in range(3):
-            br[i] = b[2 * i]
-            for j in range(3):
-                Ar[i, j] = A[2 * i, 2 * j]
-        _cholesky_solve(Ar, br, 3, xr)
-        for i in range(3):
-            x[2 * i] = xr[i]
-    else:
-        _cholesky_solve(A, b, 6, x)
-    for k in range(3):
-        a_out[k] = x[k]
-        domega_out[k] = x[3 + k]
+    L3 = np.empty((3, 3))
+    c = np.empty((2, 3))
+    J = np.empty((2, 3, 3))
+    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A, c, J)
+    rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b)
+    factor_mass_matrix(A, longitudinal, L3)
+    solve_factored(A, L3, b, longitudinal, a_out, domega_out)
 
 
 # ---------------------------------------------------------------------------

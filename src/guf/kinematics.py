@@ -155,8 +155,10 @@ class WingCommand:
         for f in fields(self):
             v = getattr(self, f.name)
             lo, hi, unit, edge, k, _ = COMMAND_LIMITS[f.name]
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise CommandError(f"wing command {f.name} ({edge}) must be a number, got {v!r}")
             if not np.isfinite(v):
-                raise CommandError(f"wing command {f.name} is not a finite number ({v!r})")
+                raise CommandError(f"wing command {f.name} ({edge}) is not a finite number ({v!r})")
             if not (lo - 1e-12 <= v <= hi + 1e-12):
                 raise CommandError(
                     f"wing command {edge}={v * k:.6g} is outside its limits "

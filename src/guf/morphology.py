@@ -25,6 +25,12 @@ def _f(default, unit: str, source: str, doc: str = ""):
     return field(default=default, metadata={"unit": unit, "source": source, "doc": doc})
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
 def describe(obj) -> list[dict]:
     """Fields of a parameter object with value, unit, source and description."""
     out = []
@@ -100,34 +106,34 @@ class Body:
 
     @cached_property
     def R_BM(self) -> np.ndarray:
-        return rot_y(self.body_angle)
+        return _frozen(rot_y(self.body_angle))
 
     @cached_property
     def inertia_B(self) -> np.ndarray:
         """Inertia tensor about the CG in the body frame B, mg*mm^2."""
         I = np.array(self.inertia_mesh)
-        return self.R_BM @ I @ self.R_BM.T
+        return _frozen(self.R_BM @ I @ self.R_BM.T)
 
     @cached_property
     def hinge_left_B(self) -> np.ndarray:
         """Left wing hinge relative to the body CG, in B, mm."""
-        return self.R_BM @ np.array(self.hinge_mesh)
+        return _frozen(self.R_BM @ np.array(self.hinge_mesh))
 
     @cached_property
     def hinge_right_B(self) -> np.ndarray:
-        return self.hinge_left_B * np.array([1.0, -1.0, 1.0])
+        return _frozen(self.hinge_left_B * np.array([1.0, -1.0, 1.0]))
 
     @cached_property
     def axis_parallel_B(self) -> np.ndarray:
         """e_P: unit long axis, tail to head, in B."""
         b = self.body_angle
-        return np.array([math.sin(b), 0.0, math.cos(b)])
+        return _frozen(np.array([math.sin(b), 0.0, math.cos(b)]))
 
     @cached_property
     def axis_normal_B(self) -> np.ndarray:
         """e_N: unit normal to the long axis in the x-z plane (ventral side), in B."""
         b = self.body_angle
-        return np.array([math.cos(b), 0.0, -math.sin(b)])
+        return _frozen(np.array([math.cos(b), 0.0, -math.sin(b)]))
 
 
 #: chord at r/R = 0, 0.1, ..., 1.0 (fmech)

@@ -9,8 +9,14 @@ start-up ramp). The wings' motion relative to the body is prescribed by
 Integration is fixed-step with a whole number of steps per wingbeat:
 dt = 1 / (steps_per_beat * f) for the frequency f commanded over the step, so
 the step follows frequency changes. Methods: classical RK4 (default), Heun's
-RK2 and explicit Euler; RK4 at 100 steps per beat is the default, chosen by
-the convergence study in docs/integrator.md (``python -m guf.studies.convergence``).
+RK2 and explicit Euler; RK4 at 40 steps per beat (160 force evaluations per
+wingbeat) is the default, chosen by the convergence study in
+docs/integrator.md (``python -m guf.studies.convergence``): the cheapest
+setting whose error after 20 wingbeats is below 1 um and 1e-3 rad.
+
+Within a step, the wing motion and the factored mass matrix depend on time
+only, so they are computed once per distinct instant (t, t + dt/2, t + dt) and
+shared by RK4's stages; a step's end is the next step's start.
 
 ``advance`` is one compiled call that runs many steps at a fixed command and
 records the state and the forces at each step; it stops early and reports why
@@ -30,7 +36,10 @@ from guf.aero import body_wrench, wing_wrench
 from guf.conventions import G_MM_MS2
 from guf.dynamics import (
     MassArrays,
-    body_accelerations,
+    factor_mass_matrix,
+    mass_matrix,
+    rhs,
+    solve_factored,
     gravity_wrench,
     quat_derivative,
     quat_to_matrix_nb,
@@ -61,42 +70,59 @@ class DivergenceError(GufError):
 
 
 @njit(cache=True)
-def _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, dy, rec):
-    """dy/dt of the body state with aerodynamics; fills rec[REC_F:] with forces and angles if rec.size > 0."""
+def _geometry_ws():
+    """Geometry of one instant: wing poses R, w, dw, angles; wing CGs c; inertias J; factored A; L3."""
+    return (np.empty((2, 3, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 10)), np.empty((2, 3)),
+            np.empty((2, 3, 3)), np.empty((6, 6)), np.empty((3, 3)))
+
+
+@njit(cache=True)
+def _workspace():
+    """Work arrays of :func:`_deriv`: R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, domega, qdot."""
+    return (np.empty((3, 3)), np.empty(3), np.empty((2, 3)), np.empty((2, 3)), np.empty(3), np.empty(3),
+            np.empty(3), np.empty(3), np.empty(6), np.empty(3), np.empty(3), np.empty(4))
+
+
+@njit(cache=True)
+def _geometry(t, phase, cmd, prm, longitudinal, G):
+    """Everything at an instant that does not depend on the body state: the wing motion and the
+    factored mass matrix. RK4's two mid-step stages share it, and a step's end is the next start."""
     (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
      body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
-    R_WB = np.empty((3, 3))
-    quat_to_matrix_nb(y[3:7], R_WB)
-    R = np.empty((2, 3, 3))
-    w = np.empty((2, 3))
-    dw = np.empty((2, 3))
-    ang = np.empty((2, 10))
+    R, w, dw, ang, cgs, J, A, L3 = G
     wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang)
+    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A, cgs, J)
+    factor_mass_matrix(A, longitudinal, L3)
+
+
+@njit(cache=True)
+def _deriv(y, G, prm, wind_W, longitudinal, dy, rec, wk):
+    """dy/dt of the body state y (13,) at the instant of geometry G, with aerodynamics.
+
+    Fills rec[REC_F:] with forces and angles if rec.size > 0.
+    """
+    (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+     body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
+    R, w, dw, ang, cgs, J, A, L3 = G
+    R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, dom, qd = wk
+    quat_to_matrix_nb(y[3:7], R_WB)
     # body velocity relative to the air, in B
-    v_B = np.empty(3)
     for i in range(3):
         v_B[i] = (R_WB[0, i] * (y[7] - wind_W[0]) + R_WB[1, i] * (y[8] - wind_W[1])
                   + R_WB[2, i] * (y[9] - wind_W[2]))
     om = y[10:13]
-    Fw = np.empty((2, 3))
-    Mw = np.empty((2, 3))
     wing_wrench(R, w, dw, hinge, v_B, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, Fw, Mw)
-    Fb = np.zeros(3)
-    Mb = np.zeros(3)
+    for k in range(3):
+        Fb[k] = 0.0
+        Mb[k] = 0.0
     if body_on:
         body_wrench(v_B, eP, eN, rho, S, L, CN, CP, cm_a, cm_b, Fb, Mb)
-    cgs = np.empty((2, 3))
-    wing_cgs(R, cg_w, hinge, cgs)
-    F = np.empty(3)
-    M = np.empty(3)
     gravity_wrench(R_WB, m_b, m_w, cgs, g, F, M)
     for k in range(3):
         F[k] += Fw[0, k] + Fw[1, k] + Fb[k]
         M[k] += Mw[0, k] + Mw[1, k] + Mb[k]
-    a = np.empty(3)
-    dom = np.empty(3)
-    body_accelerations(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, om, F, M, longitudinal, a, dom)
-    qd = np.empty(4)
+    rhs(I_b, m_w, hinge, cgs, J, w, dw, om, F, M, b)
+    solve_factored(A, L3, b, longitudinal, a, dom)
     quat_derivative(y[3:7], om, qd)
     for k in range(3):
         dy[k] = y[7 + k]
@@ -150,6 +176,11 @@ def advance(y, t, phase, cmd, n_steps, steps_per_beat, method, prm, wind_W, long
     k4 = np.empty(n)
     yt = np.empty(n)
     empty = np.empty(0)
+    wk = _workspace()
+    G0 = _geometry_ws()
+    Gm = _geometry_ws()
+    G1 = _geometry_ws()
+    _geometry(t, phase, cmd, prm, longitudinal, G0)
     rec_on = records.shape[0] > 0
     for s in range(n_steps):
         if rec_on:
@@ -158,28 +189,31 @@ def advance(y, t, phase, cmd, n_steps, steps_per_beat, method, prm, wind_W, long
             row[REC_PHASE] = phase
             for k in range(n):
                 row[REC_Y + k] = y[k]
-            _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, k1, row)
+            _deriv(y, G0, prm, wind_W, longitudinal, k1, row, wk)
         else:
-            _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, k1, empty)
+            _deriv(y, G0, prm, wind_W, longitudinal, k1, empty, wk)
         if method == 1:
             for k in range(n):
                 y[k] += dt * k1[k]
         elif method == 2:
+            _geometry(t + dt, phase + dt * f, cmd, prm, longitudinal, G1)
             for k in range(n):
                 yt[k] = y[k] + dt * k1[k]
-            _deriv(yt, t + dt, phase + dt * f, cmd, prm, wind_W, longitudinal, k2, empty)
+            _deriv(yt, G1, prm, wind_W, longitudinal, k2, empty, wk)
             for k in range(n):
                 y[k] += 0.5 * dt * (k1[k] + k2[k])
         else:
+            _geometry(t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, longitudinal, Gm)
+            _geometry(t + dt, phase + dt * f, cmd, prm, longitudinal, G1)
             for k in range(n):
                 yt[k] = y[k] + 0.5 * dt * k1[k]
-            _deriv(yt, t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, wind_W, longitudinal, k2, empty)
+            _deriv(yt, Gm, prm, wind_W, longitudinal, k2, empty, wk)
             for k in range(n):
                 yt[k] = y[k] + 0.5 * dt * k2[k]
-            _deriv(yt, t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, wind_W, longitudinal, k3, empty)
+            _deriv(yt, Gm, prm, wind_W, longitudinal, k3, empty, wk)
             for k in range(n):
                 yt[k] = y[k] + dt * k3[k]
-            _deriv(yt, t + dt, phase + dt * f, cmd, prm, wind_W, longitudinal, k4, empty)
+            _deriv(yt, G1, prm, wind_W, longitudinal, k4, empty, wk)
             for k in range(n):
                 y[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
         qn = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)
@@ -193,8 +227,13 @@ def advance(y, t, phase, cmd, n_steps, steps_per_beat, method, prm, wind_W, long
             y[12] = 0.0
             y[4] = 0.0
             y[6] = 0.0
+        # the next step starts where this one ends (t + dt), at phase + f dt
         t += dt
         phase += f * dt
+        if method == 1:
+            _geometry(t, phase, cmd, prm, longitudinal, G0)
+        else:
+            G0, G1 = G1, G0
         st = _check(y)
         if st != 0:
             return t, phase, s + 1, st
@@ -251,7 +290,7 @@ class FlyPlant:
 
     model: FlyModel = field(default_factory=FlyModel)
     longitudinal: bool = False
-    steps_per_beat: int = 100
+    steps_per_beat: int = 40
     method: str = "rk4"
     ramp: bool = True
     gravity: bool = True
@@ -302,7 +341,9 @@ def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
     for k in range(13):
         row[REC_Y + k] = y[k]
     dy = np.empty(13)
-    _deriv(y, t, phase, cmd, prm, wind_W, longitudinal, dy, row)
+    G = _geometry_ws()
+    _geometry(t, phase, cmd, prm, longitudinal, G)
+    _deriv(y, G, prm, wind_W, longitudinal, dy, row, _workspace())
 
 
 def record_row(plant: FlyPlant, state: PlantState, command) -> np.ndarray:
