@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(VENV)/bin/guf report forces --out results/forces
+	$(VENV)/bin/guf fly --hover --longitudinal --duration-ms 200 --out results/hover_open_loop
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q

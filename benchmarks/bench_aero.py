@@ -17,6 +17,17 @@ import numpy as np  # noqa: E402
 from guf.aero import Strips, wing_strip_forces_reference, wing_wrench  # noqa: E402
 from guf.kinematics import WingCommand, wing_poses_at  # noqa: E402
 from guf.model import FlyModel, averaged_wrench, averaged_wrench_reference  # noqa: E402
+from numba import njit  # noqa: E402
+
+
+@njit
+def _loop(n, R, w, dw, hinge, v, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M):
+    s = 0.0
+    for i in range(n):
+        v[0] = 0.2 + 1e-12 * i
+        wing_wrench(R, w, dw, hinge, v, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M)
+        s += F[0, 2]
+    return s
 
 
 def best_of(fn, repeat=5, number=1):
@@ -42,7 +53,9 @@ def main():
             a.axis_frac, F, M)
     wing_wrench(*args)
     n_strip = 2 * a.r.size
-    t_kernel = best_of(lambda: wing_wrench(*args), number=20000)
+    t_call = best_of(lambda: wing_wrench(*args), number=20000)  # from Python, with dispatch
+    _loop(10, *args)
+    t_kernel = best_of(lambda: _loop(100000, *args)) / 100000  # inside compiled code
     strips = Strips.of(m.morphology.wing, m.aero.n_strips)
     t_ref = best_of(lambda: wing_strip_forces_reference(P.R_BW, P.omega_B, P.domega_B, a.hinge, v, om, strips, a.rho,
                                                         m.aero), number=200)
@@ -54,6 +67,7 @@ def main():
         "n_strips_per_wing": int(a.r.size),
         "n_phase": 200,
         "blade_element_us_per_strip_compiled": t_kernel / n_strip * 1e6,
+        "wing_wrench_us_per_call_from_python": t_call * 1e6,
         "blade_element_us_per_strip_reference": t_ref / n_strip * 1e6,
         "blade_element_speedup": t_ref / t_kernel,
         "averaged_wrench_ms_compiled": t_avg * 1e3,

@@ -74,7 +74,7 @@ def main():
     rec = {
         "benchmark": "plant",
         "method": "rk4",
-        "steps_per_beat": 100,
+        "steps_per_beat": __import__("guf.plant", fromlist=["FlyPlant"]).FlyPlant().steps_per_beat,
         "n_strips": 20,
         "first_run_empty_cache_s": cold["first_step_s"],
         "first_run_empty_cache_process_s": cold["process_s"],
