@@ -140,6 +140,66 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
         sys.exit(1)
 
 
+def _design_model(pitch_damping: bool = False):
+    from guf.averaged import LongitudinalModel
+
+    return LongitudinalModel(pitch_damping=pitch_damping)
+
+
+@app.command("trim")
+@click.option("--speed-m-s", type=float, required=True, help="Desired forward speed (m/s), 0-0.6.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (paper units: mm, ms, rad, kHz).")
+@click.option("--plot", type=click.Path(path_type=Path), default=None, help="Write a Bode plot of H_v_theta here.")
+@click.option("--pitch-damping", is_flag=True, help="Fit the wings' pitch-rate dependence too (beyond the paper).")
+def trim_cmd(speed_m_s, as_json, plot, pitch_damping):
+    """Trim and linearise the stroke-averaged design model at a forward speed (paper eqs. 10-11)."""
+    from guf.linear import linearisation_at
+
+    lin = linearisation_at(_design_model(pitch_damping), speed_m_s)
+    d = lin.to_dict()
+    if plot is not None:
+        from guf.plots import plot_bode
+
+        plot_bode(lin.H_v_theta(), plot, title=f"H_v_theta at {speed_m_s:g} m/s")
+    if as_json:
+        click.echo(json.dumps(d, indent=2))
+        return
+    op = d["operating_point"]
+    click.echo(f"trim at {speed_m_s:g} m/s: theta {op['theta_deg']:.3f} deg, phi {op['phi_deg']:.3f} deg, "
+               f"f {op['f_hz']:.2f} Hz")
+    click.echo("eigenvalues (1/ms): " + ", ".join(f"{a:+.4f}{b:+.4f}j" for a, b in d["eigenvalues"]))
+    h = d["H_v_theta"]
+    click.echo(f"H_v_theta: gain {h['gain']:.4f}; zeros " + ", ".join(f"{a:+.4f}" for a, _ in h["zeros"])
+               + "; poles " + ", ".join(f"{a:+.4f}{b:+.4f}j" for a, b in h["poles"]))
+
+
+@app.command("envelope")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@click.option("--plot", type=click.Path(path_type=Path), default=None, help="Write the trim-vs-speed figure here.")
+@click.option("--max-speed-m-s", type=float, default=0.5, show_default=True, help="Highest speed trimmed.")
+@click.option("--points", type=click.IntRange(3, 200), default=11, show_default=True)
+def envelope_cmd(as_json, plot, max_speed_m_s, points):
+    """Trim across forward speeds and the feedforward fits of paper eqs. 15-16."""
+    import numpy as np
+
+    from guf.linear import envelope
+
+    env = envelope(_design_model(), np.linspace(0.0, max_speed_m_s, points))
+    if plot is not None:
+        from guf.plots import plot_envelope
+
+        plot_envelope(env, plot)
+    d = env.to_dict()
+    if as_json:
+        click.echo(json.dumps(d, indent=2))
+        return
+    for t in d["trims"]:
+        click.echo(f"{t['speed_m_s']:.3f} m/s: theta {t['theta_deg']:7.3f} deg  phi {t['phi_deg']:7.3f} deg  "
+                   f"f {t['f_hz']:7.2f} Hz")
+    ff = d["feedforward"]
+    click.echo(f"phi*(v) = {ff['phi_rad']}; f*(v) = {ff['f_khz']}; theta*(v) = {ff['theta_rad']} (polyval order)")
+
+
 @report.command("forces")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("results/forces"), show_default=True,
               help="Output folder.")

@@ -42,8 +42,9 @@ Wing W_L, W_R
     The left wing's frame is R_SW = Rz(stroke) Rx(deviation) Ry(rotation):
     right-handed rotations, so a positive stroke angle swings the left wing
     *backwards*, a positive deviation lifts the tip, and a positive rotation
-    turns the leading edge backwards. At zero angles the left wing points
-    along +y with its chord vertical, leading edge up.
+    tips the leading edge forwards (R_y(psi) e_z = (sin psi, 0, cos psi)). At
+    zero angles the left wing points along +y with its chord vertical,
+    leading edge up.
     The right wing is the mirror image of the left in the body's x-z plane:
     every right-wing quantity is computed as the left wing's for the right
     wing's own joint angles and reflected with M = diag(1, -1, 1)

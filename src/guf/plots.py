@@ -108,3 +108,40 @@ def plot_trajectory(ds, path):
     a.set_ylabel("stroke (deg)")
     a.set_xlabel("time (ms)")
     save(fig, path)
+
+
+def plot_bode(sys, path, title=""):
+    """Bode magnitude and phase of a SISO python-control system (time in ms)."""
+    w = np.logspace(-4, 0.5, 400)
+    resp = sys(1j * w)
+    H = np.asarray(resp).reshape(-1)
+    fig, ax = figure(2, 1, width=5.0, height=4.5, sharex=True)
+    ax[0, 0].loglog(w, np.abs(H))
+    ax[0, 0].set_ylabel("|H|")
+    if title:
+        ax[0, 0].set_title(title)
+    ax[1, 0].semilogx(w, np.degrees(np.unwrap(np.angle(H))))
+    ax[1, 0].set_ylabel("phase (deg)")
+    ax[1, 0].set_xlabel("frequency (rad/ms)")
+    save(fig, path)
+
+
+def plot_envelope(env, path, reference: dict | None = None, reference_label: str = "paper eqs. 15-16"):
+    """Trimmed pitch, mean stroke and frequency against forward speed, with the fitted feedforward.
+
+    ``reference``: optional polynomial fits {"theta", "phi", "frequency"} (numpy.polyval order) to overlay.
+    """
+    v = env.speeds
+    vv = np.linspace(v.min(), v.max(), 60)
+    fig, ax = figure(1, 3, width=7.5, height=2.6)
+    for a, key, fitc, name, unit, k in ((ax[0, 0], "theta", env.theta_fit, "theta*", "deg", 180 / np.pi),
+                                        (ax[0, 1], "phi", env.phi_fit, "phi*", "deg", 180 / np.pi),
+                                        (ax[0, 2], "frequency", env.f_fit, "f*", "Hz", 1e3)):
+        a.plot(v, [getattr(t, key) * k for t in env.trims], "o", ms=3, label="trim")
+        a.plot(vv, np.polyval(fitc, vv) * k, "-", label="fit")
+        if reference is not None:
+            a.plot(vv, np.polyval(reference[key], vv) * k, "k--", label=reference_label)
+        a.set_xlabel("forward speed (m/s)")
+        a.set_ylabel(f"{name} ({unit})")
+    ax[0, 0].legend()
+    save(fig, path)

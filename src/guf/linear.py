@@ -1,0 +1,196 @@
+"""Trim, linearisation and transfer functions of the design model (paper section III.B-C).
+
+All in the paper's units: states (x_dot, z_dot, theta, theta_dot) in mm/ms,
+mm/ms, rad, rad/ms; inputs (phi, f) in rad and 1/ms (kHz); time in ms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from guf.averaged import INPUTS, STATES, LongitudinalModel
+from guf.errors import EnvelopeError, NoTrimError
+from guf.kinematics import COMMAND_LIMITS
+
+#: forward speeds (mm/ms = m/s) at which the design model is trimmed
+SPEED_RANGE = (0.0, 0.6)
+PITCH_BOUND = math.radians(60.0)
+TRIM_TOL = 1e-9  # acceleration residual, in units of g
+
+
+@dataclass(frozen=True)
+class Trim:
+    """An operating point (paper eq. 10): X* = (x_des, 0, theta*, 0), U* = (phi*, f*)."""
+
+    speed: float
+    theta: float
+    phi: float
+    frequency: float
+    residual: np.ndarray  # dx/dt at the trim (mm/ms^2, rad/ms^2)
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.array([self.speed, 0.0, self.theta, 0.0])
+
+    @property
+    def u(self) -> np.ndarray:
+        return np.array([self.phi, self.frequency])
+
+    def to_dict(self) -> dict:
+        return {"speed_m_s": self.speed, "theta_rad": self.theta, "theta_deg": math.degrees(self.theta),
+                "phi_rad": self.phi, "phi_deg": math.degrees(self.phi), "f_khz": self.frequency,
+                "f_hz": self.frequency * 1e3, "residual": self.residual.tolist()}
+
+
+def trim(lm: LongitudinalModel, speed: float, x0=None) -> Trim:
+    """Solve for theta, phi, f with x_dot = speed, z_dot = 0, theta_dot = 0 and zero accelerations.
+
+    Raises EnvelopeError for a speed outside SPEED_RANGE and NoTrimError when no
+    trim exists within the actuation limits.
+    """
+    if not np.isfinite(speed):
+        raise EnvelopeError(f"speed_m_s is not a finite number ({speed!r})")
+    if not (SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]):
+        raise EnvelopeError(f"speed_m_s={speed:g} is outside the design model's envelope "
+                            f"[{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}]")
+    g = 0.00981
+
+    def res(p):
+        d = lm(np.array([speed, 0.0, p[0], 0.0]), np.array([p[1], p[2]]))
+        return np.array([d[0] / g, d[1] / g, d[3] * 2.5 / g])
+
+    lo = [-PITCH_BOUND, COMMAND_LIMITS["mean_stroke"][0], COMMAND_LIMITS["frequency"][0]]
+    hi = [PITCH_BOUND, COMMAND_LIMITS["mean_stroke"][1], COMMAND_LIMITS["frequency"][1]]
+    guess = np.clip(np.asarray(x0 if x0 is not None else [0.04 + 0.7 * speed, 0.0, 0.215], float), lo, hi)
+    sol = least_squares(res, guess, bounds=(lo, hi), x_scale=[0.1, 0.1, 0.01], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    r = res(sol.x)
+    if np.max(np.abs(r)) > 1e-6:
+        at = [n for n, v, a, b in zip(("pitch", "mean stroke", "frequency"), sol.x, lo, hi)
+              if v <= a + 1e-9 or v >= b - 1e-9]
+        raise NoTrimError(f"no trim at {speed:g} m/s within the actuation limits: the best attempt leaves "
+                          f"{np.max(np.abs(r)):.3g} g unbalanced" + (f" with {', '.join(at)} at its limit" if at else ""))
+    th, phi, f = sol.x
+    return Trim(float(speed), float(th), float(phi), float(f), lm(np.array([speed, 0.0, th, 0.0]), np.array([phi, f])))
+
+
+def linearise(lm: LongitudinalModel, op: Trim, rel_step: float = 1e-6):
+    """(A, B) of paper eq. 11 by central differences about an operating point."""
+    x0, u0 = op.x, op.u
+    hx = rel_step * np.array([1.0, 1.0, 1.0, 1.0]) * 10
+    hu = rel_step * np.array([10.0, 1.0])
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 2))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = hx[j]
+        A[:, j] = (lm(x0 + e, u0) - lm(x0 - e, u0)) / (2 * hx[j])
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = hu[j]
+        B[:, j] = (lm(x0, u0 + e) - lm(x0, u0 - e)) / (2 * hu[j])
+    return A, B
+
+
+def null_direction(B: np.ndarray) -> np.ndarray:
+    """Unit input direction d with B[0] @ d = 0 (paper: [0.9691, -0.2467]); first entry positive."""
+    b = B[0]
+    d = np.array([b[1], -b[0]]) / np.hypot(b[0], b[1])
+    return d if d[0] >= 0 else -d
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    trim: Trim
+    A: np.ndarray
+    B: np.ndarray
+    d: np.ndarray
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+    def statespace(self):
+        import control as ct
+
+        return ct.ss(self.A, self.B, np.eye(4), np.zeros((4, 2)), states=list(STATES), inputs=list(INPUTS),
+                     outputs=list(STATES), name="longitudinal_linear")
+
+    def H_v_theta(self):
+        """SISO state space from the null-direction input v to theta (paper's H_v_theta)."""
+        import control as ct
+
+        return ct.ss(self.A, (self.B @ self.d).reshape(4, 1), np.array([[0.0, 0.0, 1.0, 0.0]]), [[0.0]],
+                     inputs=["v"], outputs=["theta"], states=list(STATES), name="H_v_theta")
+
+    def H_v_theta_zpk(self) -> dict:
+        """Zeros, poles and gain k of H = k prod(s - z) / prod(s - p) (zeros from StateSpace.zeros())."""
+        H = self.H_v_theta()
+        z = np.sort_complex(H.zeros())
+        p = np.sort_complex(H.poles())
+        # gain from the high-frequency behaviour: match H at a test frequency
+        s0 = 1.0j
+        num = np.prod(s0 - z) if z.size else 1.0
+        den = np.prod(s0 - p)
+        k = complex(H(s0)) * den / num
+        return {"zeros": z, "poles": p, "gain": float(k.real)}
+
+    def to_dict(self) -> dict:
+        zpk = self.H_v_theta_zpk()
+        c = lambda a: [[float(v.real), float(v.imag)] for v in a]  # noqa: E731
+        return {
+            "units": {"states": "x_dot, z_dot (mm/ms = m/s), theta (rad), theta_dot (rad/ms)",
+                      "inputs": "phi (rad), f (1/ms = kHz)", "time": "ms", "A": "1/ms", "B": "per input unit per ms"},
+            "operating_point": self.trim.to_dict(),
+            "states": list(STATES), "inputs": list(INPUTS),
+            "A": self.A.tolist(), "B": self.B.tolist(),
+            "eigenvalues": c(self.eigenvalues),
+            "null_direction": self.d.tolist(),
+            "H_v_theta": {"zeros": c(zpk["zeros"]), "poles": c(zpk["poles"]), "gain": zpk["gain"]},
+        }
+
+
+def linearisation_at(lm: LongitudinalModel, speed: float) -> Linearisation:
+    op = trim(lm, speed)
+    A, B = linearise(lm, op)
+    return Linearisation(op, A, B, null_direction(B))
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Trim across speeds and the feedforward fits of paper eqs. 15-16."""
+
+    speeds: np.ndarray
+    trims: list
+    phi_fit: np.ndarray  # phi* = a v + b (highest power first, numpy.polyfit order)
+    f_fit: np.ndarray  # f* = a v^2 + b v + c
+    theta_fit: np.ndarray  # theta* = a v + b
+
+    def feedforward(self, speed: float) -> tuple[float, float, float]:
+        """(phi*, f*, theta*) from the fits at desired speed (mm/ms)."""
+        return (float(np.polyval(self.phi_fit, speed)), float(np.polyval(self.f_fit, speed)),
+                float(np.polyval(self.theta_fit, speed)))
+
+    def to_dict(self) -> dict:
+        return {"speeds_m_s": self.speeds.tolist(), "trims": [t.to_dict() for t in self.trims],
+                "feedforward": {"phi_rad": self.phi_fit.tolist(), "f_khz": self.f_fit.tolist(),
+                                "theta_rad": self.theta_fit.tolist(),
+                                "form": "numpy.polyval coefficients, highest power first, speed in m/s "
+                                        "(paper eq. 15: phi* = a v + b, f* = a v^2 + b v + c; eq. 16: theta* = a v + b)"}}
+
+
+def envelope(lm: LongitudinalModel, speeds=None) -> Envelope:
+    speeds = np.linspace(0.0, 0.5, 11) if speeds is None else np.asarray(speeds, float)
+    trims = []
+    guess = None
+    for v in speeds:
+        t = trim(lm, float(v), x0=guess)
+        guess = [t.theta, t.phi, t.frequency]
+        trims.append(t)
+    th = np.array([t.theta for t in trims])
+    ph = np.array([t.phi for t in trims])
+    f = np.array([t.frequency for t in trims])
+    return Envelope(speeds, trims, np.polyfit(speeds, ph, 1), np.polyfit(speeds, f, 2), np.polyfit(speeds, th, 1))
