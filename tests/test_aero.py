@@ -58,8 +58,8 @@ def test_force_coefficients_published(coefficients):
     grid = np.radians(np.linspace(0.0, 180.0, 721))
     ref_l, ref_d = A.force_coefficients_reference(grid, coefficients)
     got = np.array([A.force_coefficients(a, cid) for a in grid])
-    np.testing.assert_allclose(got[:, 0], ref_l, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(got[:, 1], ref_d, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[:, 0], ref_l, rtol=0, atol=1e-14)  # two implementations of sin/cos: a few ulp
+    np.testing.assert_allclose(got[:, 1], ref_d, rtol=0, atol=1e-14)
 
 
 def test_force_coefficients_known_values():

@@ -200,6 +200,70 @@ def envelope_cmd(as_json, plot, max_speed_m_s, points):
     click.echo(f"phi*(v) = {ff['phi_rad']}; f*(v) = {ff['f_khz']}; theta*(v) = {ff['theta_rad']} (polyval order)")
 
 
+@app.group("run")
+def run_group():
+    """Closed-loop experiments."""
+
+
+@run_group.command("step")
+@click.option("--sensors", type=click.Choice(["ideal"]), default="ideal", show_default=True,
+              help="ideal: true velocities and pitch rate (vision comes with the eye).")
+@click.option("--speed-m-s", type=float, default=0.25, show_default=True, help="Set point after the step (m/s).")
+@click.option("--step-at-ms", type=float, default=1000.0, show_default=True)
+@click.option("--duration-ms", type=float, default=5000.0, show_default=True)
+@click.option("--smoothing-ms", type=float, default=300.0, show_default=True,
+              help="First-order shaping of the step (0 = the bare step; docs/controller.md says why).")
+@click.option("--control-dt-ms", type=float, default=1.0, show_default=True, help="Controller step (ms).")
+@click.option("--six-dof", is_flag=True, help="Leave out-of-plane motion free (default: held in the x-z plane).")
+@click.option("--preset", type=click.Choice(["guf", "paper"]), default="guf", show_default=True,
+              help="Controller: designed on guf's model, or the paper's printed gains and fits.")
+@click.option("--out", type=click.Path(path_type=Path), required=True)
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def run_step(sensors, speed_m_s, step_at_ms, duration_ms, smoothing_ms, control_dt_ms, six_dof, preset, out,
+             progress):
+    """The paper's step in forward speed on the linear, stroke-averaged and full models."""
+    from guf.experiments.step import StepExperiment, run, write
+
+    for name, v, lo, hi in (("duration_ms", duration_ms, 1.0, 600000.0), ("control_dt_ms", control_dt_ms, 0.05, 20.0),
+                            ("smoothing_ms", smoothing_ms, 0.0, 10000.0), ("step_at_ms", step_at_ms, 0.0, duration_ms)):
+        if not (lo <= v <= hi):
+            raise GufError(f"{name}={v:g} is outside [{lo:g}, {hi:g}]")
+    exp = StepExperiment(speed_m_s=speed_m_s, step_at_ms=step_at_ms, duration_ms=duration_ms,
+                         smoothing_ms=smoothing_ms, control_dt_ms=control_dt_ms, six_dof=six_dof, preset=preset)
+    res = run(exp, progress=progress)
+    write(res, exp, out)
+    s = res["summary"]["full_model"]
+    click.echo(f"full model: {res['summary']['full_model_status']}; steady-state error {s['steady_state_error_m_s']:+.4f} m/s, "
+               f"rise {s['rise_time_ms']} ms, max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; wrote {out}/")
+    if res["full"].status != "ok":
+        sys.exit(1)
+
+
+@app.command("design")
+@click.option("--preset", type=click.Choice(["guf", "paper"]), default="guf", show_default=True)
+@click.option("--control-dt-ms", type=float, default=1.0, show_default=True,
+              help="Controller step: its sample-and-hold delay is taken off the delay margins.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+def design_cmd(preset, control_dt_ms, as_json):
+    """The nested controller: design and margins of every loop (paper section III.C)."""
+    from guf.design import analysis
+    from guf.experiments.step import get_design
+
+    d, _ = get_design(preset)
+    a = analysis(d, dt=control_dt_ms)
+    if as_json:
+        click.echo(json.dumps(a, indent=2, default=float))
+        return
+    dd = a["design"]
+    click.echo(f"{preset} design at {dd['design_speed_m_s']} m/s: d = {dd['d']}, C_theta = {dd['C_theta']['K']:.4f} "
+               f"(s + {d.z})/(s + {d.p}), C_x = {d.ki:.5f}/s, k_z = {d.kz}")
+    for k in ("pitch_loop", "pitch_loop_all_closed", "speed_loop", "altitude_loop"):
+        m = a[k]
+        click.echo(f"  {k:22s} stable={m['closed_loop_stable']} phase margins {['%.1f' % p for p in m['phase_margins_deg']]} deg "
+                   f"delay margin {m['delay_margin_ms'] if m['delay_margin_ms'] is None else round(m['delay_margin_ms'], 2)} ms")
+    click.echo(f"  step: rise {a['step']['rise_time_ms']} ms, settling {a['step']['settling_time_ms']} ms")
+
+
 @report.command("forces")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("results/forces"), show_default=True,
               help="Output folder.")

@@ -159,16 +159,15 @@ def _check(y):
 
 
 @njit(cache=True)
-def advance(y, t, phase, cmd, n_steps, steps_per_beat, method, prm, wind_W, longitudinal, records):
-    """Run n_steps fixed steps at the command cmd (7,) from (y (13,), t, phase).
+def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, records):
+    """Run n_steps fixed steps of dt (ms) at the command cmd (7,) from (y (13,), t, phase).
 
-    dt = 1 / (steps_per_beat * cmd[0]). Updates y in place; records (n_steps,
-    REC_SIZE) receives, if it has rows, the state and forces at the start of
-    each step. Returns (t, phase, steps_done, status); status 0 is ok, else a
-    key of STATUS (the run stopped after the step that diverged).
+    Updates y in place; records (n_steps, REC_SIZE) receives, if it has rows,
+    the state and forces at the start of each step. Returns (t, phase,
+    steps_done, status); status 0 is ok, else a key of STATUS (the run stopped
+    after the step that diverged).
     """
     f = cmd[0]
-    dt = 1.0 / (steps_per_beat * f)
     n = 13
     k1 = np.empty(n)
     k2 = np.empty(n)
@@ -320,14 +319,17 @@ class FlyPlant:
     def dt(self, frequency: float) -> float:
         return 1.0 / (self.steps_per_beat * frequency)
 
-    def step(self, state: PlantState, command, n_steps: int, record: bool = False):
+    def step(self, state: PlantState, command, n_steps: int, record: bool = False, dt: float | None = None):
         """Advance ``state`` in place by ``n_steps`` steps under ``command`` (a WingCommand).
 
-        Returns (records or None, status); records is (steps_done, REC_SIZE).
+        The step is dt = 1 / (steps_per_beat f) unless ``dt`` (ms) is given (the
+        closed loop uses a step that divides its control period and is no longer
+        than that). Returns (records or None, status); records is (steps_done, REC_SIZE).
         """
         cmd = command.as_array()
         rec = np.empty((n_steps if record else 0, REC_SIZE))
-        t, ph, done, status = advance(state.y, state.t, state.phase, cmd, int(n_steps), int(self.steps_per_beat),
+        h = self.dt(command.frequency) if dt is None else float(dt)
+        t, ph, done, status = advance(state.y, state.t, state.phase, cmd, int(n_steps), h,
                                       METHODS[self.method], self._prm, self._wind, self.longitudinal, rec)
         state.t, state.phase = t, ph
         return (rec[:done] if record else None), int(status)

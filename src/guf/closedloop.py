@@ -1,0 +1,304 @@
+"""The closed loop, wired in one readable place (paper Fig. 3 with sensors of section IV).
+
+Per control period Ts (the controller's step, where it is discretised):
+
+    sensors (ideal: true velocities, haltere = true pitch rate)  ->  estimates
+    x_hat, z_hat from the velocity sensor; theta_hat = integral of the haltere's pitch rate
+    controller (guf.design): feedforward(x_des) + discrete feedback  ->  (phi, f)
+    plant held at that wing command for Ts: the full flapping model (guf.plant),
+    the stroke-averaged design model (guf.averaged) or the linear model (guf.linear)
+
+Commands are clipped to the actuation limits (the saturation is recorded).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from guf.design import ControllerDesign, discretise
+from guf.errors import GufError
+from guf.kinematics import COMMAND_LIMITS, WingCommand
+from guf.plant import REC_T, REC_Y, STATUS, FlyPlant, PlantState, initial_state
+
+F_LIM = COMMAND_LIMITS["frequency"][:2]
+PHI_LIM = COMMAND_LIMITS["mean_stroke"][:2]
+
+
+@dataclass
+class StepReference:
+    """Forward-speed set point: ``before`` until ``t_step`` ms, then ``after`` (mm/ms = m/s).
+
+    ``smoothing_ms`` > 0 passes the step through a first-order lag of that time
+    constant (exact exponential), so the feedforward terms move smoothly instead
+    of jumping; 0 is the paper's bare step.
+    """
+
+    after: float = 0.25
+    t_step: float = 1000.0
+    before: float = 0.0
+    smoothing_ms: float = 0.0
+
+    def __call__(self, t: float) -> float:
+        if t < self.t_step:
+            return self.before
+        if self.smoothing_ms <= 0.0:
+            return self.after
+        return self.after + (self.before - self.after) * math.exp(-(t - self.t_step) / self.smoothing_ms)
+
+
+class NestedController:
+    """The discrete-time nested controller at step Ts (ms), with its pitch estimator.
+
+    ``update`` takes the forward and vertical velocity estimates (mm/ms) and the
+    pitch-rate increment integrated over the last period (rad), returns the wing
+    command and the parts of it. ``rate_delay`` delays the pitch-rate signal by a
+    whole number of controller steps (for delay-margin experiments).
+    """
+
+    def __init__(self, design: ControllerDesign, Ts: float, method: str = "tustin", theta_hat0: float = 0.0,
+                 rate_delay: int = 0):
+        self.design = design
+        self.Ts = float(Ts)
+        sysd = discretise(design, Ts, method)
+        self.Ad, self.Bd, self.Cd, self.Dd = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
+        self.xc = np.zeros(self.Ad.shape[0])
+        self.theta_hat = float(theta_hat0)
+        self.rate_buffer = [0.0] * int(rate_delay)
+        self.saturated = False
+
+    def update(self, x_des: float, x_hat: float, z_hat: float, dtheta: float) -> dict:
+        """dtheta: the integral of the haltere's pitch rate over the last period (rad)."""
+        if self.rate_buffer:
+            self.rate_buffer.append(dtheta)
+            dtheta = self.rate_buffer.pop(0)
+        self.theta_hat += dtheta
+        phi_ff, f_ff, th_ff = self.design.feedforward(x_des)
+        w = np.array([x_des - x_hat, th_ff - self.theta_hat, z_hat])
+        u_fb = self.Cd @ self.xc + self.Dd @ w
+        self.xc = self.Ad @ self.xc + self.Bd @ w
+        phi = phi_ff + u_fb[0]
+        f = f_ff + u_fb[1]
+        phi_c = min(max(phi, PHI_LIM[0]), PHI_LIM[1])
+        f_c = min(max(f, F_LIM[0]), F_LIM[1])
+        self.saturated = (phi_c != phi) or (f_c != f)
+        return {"phi": phi_c, "f": f_c, "phi_ff": phi_ff, "f_ff": f_ff, "theta_ff": th_ff,
+                "theta_hat": self.theta_hat, "saturated": self.saturated}
+
+
+@dataclass
+class LoopResult:
+    """Time series at the controller rate (ms, mm/ms, rad, rad/ms, 1/ms)."""
+
+    t: np.ndarray
+    state: np.ndarray  # (n, 4): x_dot, z_dot, theta, theta_dot (true)
+    estimate: np.ndarray  # (n, 3): x_hat, z_hat, theta_hat
+    command: np.ndarray  # (n, 4): phi, f, phi_ff, f_ff
+    x_des: np.ndarray
+    saturated: np.ndarray
+    position: np.ndarray | None = None  # (n, 3) mm, full model only
+    status: str = "ok"
+    message: str = "completed"
+    extra: dict = field(default_factory=dict)
+
+
+def _pitch(y) -> float:
+    # pitch of a body attitude (positive nose down): atan2(R02, R00) for q = (w, x, y, z)
+    w, x, yq, z = y[3], y[4], y[5], y[6]
+    return math.atan2(2 * (x * z + w * yq), 1 - 2 * (yq * yq + z * z))
+
+
+def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: float, Ts: float = 1.0,
+             state: PlantState | None = None, method: str = "tustin", rate_delay: int = 0, progress=None,
+             theta_hat0: float | None = None) -> LoopResult:
+    """Fly the full flapping model with the nested controller on ideal sensors.
+
+    Every control period the plant runs n = ceil(Ts spb f) steps of Ts / n, so it
+    keeps at least ``plant.steps_per_beat`` steps per wingbeat and meets the
+    controller's clock exactly.
+    """
+    if state is None:
+        phi0, f0, th0 = design.feedforward(reference(0.0))
+        state = initial_state(pitch=th0)
+    plant.check_state(state)
+    th_true0 = _pitch(state.y)
+    ctrl = NestedController(design, Ts, method, theta_hat0=th_true0 if theta_hat0 is None else theta_hat0,
+                            rate_delay=rate_delay)
+    n = int(round(duration_ms / Ts))
+    t = np.zeros(n)
+    X = np.zeros((n, 4))
+    E = np.zeros((n, 3))
+    U = np.zeros((n, 4))
+    XD = np.zeros(n)
+    SAT = np.zeros(n, dtype=bool)
+    P = np.zeros((n, 3))
+    dtheta = 0.0
+    status = 0
+    k_done = n
+    for k in range(n):
+        y = state.y
+        tk = state.t
+        x_des = reference(tk)
+        out = ctrl.update(x_des, y[7], y[9], dtheta)
+        t[k] = tk
+        X[k] = (y[7], y[9], _pitch(y), y[11])
+        E[k] = (y[7], y[9], out["theta_hat"])
+        U[k] = (out["phi"], out["f"], out["phi_ff"], out["f_ff"])
+        XD[k] = x_des
+        SAT[k] = out["saturated"]
+        P[k] = y[0:3]
+        cmd = WingCommand(frequency=out["f"], mean_stroke=out["phi"])
+        m = max(1, math.ceil(Ts * plant.steps_per_beat * cmd.frequency - 1e-9))
+        rec, status = plant.step(state, cmd, m, record=True, dt=Ts / m)
+        # haltere: the pitch rate integrated over the period (trapezoid over the plant steps)
+        q = np.append(rec[:, REC_Y + 11], state.y[11])
+        dtheta = float(np.sum(0.5 * (q[1:] + q[:-1])) * (Ts / m))
+        if progress is not None:
+            progress(Ts)
+        if status != 0:
+            k_done = k + 1
+            break
+    res = LoopResult(t[:k_done], X[:k_done], E[:k_done], U[:k_done], XD[:k_done], SAT[:k_done], P[:k_done])
+    if status != 0:
+        res.status = STATUS[status]
+        res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"
+    return res
+
+
+def run_model(design: ControllerDesign, f, reference, duration_ms: float, Ts: float = 1.0, x0=None,
+              method: str = "tustin", rate_delay: int = 0, substeps: int = 1) -> LoopResult:
+    """The same loop on a longitudinal model dx/dt = f(x, u) (x = (x_dot, z_dot, theta, theta_dot),
+    u = (phi, f)): the stroke-averaged design model or its linearisation. RK4 with ``substeps``
+    steps per control period."""
+    if x0 is None:
+        phi0, f0, th0 = design.feedforward(reference(0.0))
+        x0 = np.array([reference(0.0), 0.0, th0, 0.0])
+    x = np.asarray(x0, float).copy()
+    ctrl = NestedController(design, Ts, method, theta_hat0=x[2], rate_delay=rate_delay)
+    n = int(round(duration_ms / Ts))
+    t = np.arange(n) * Ts
+    X = np.zeros((n, 4))
+    E = np.zeros((n, 3))
+    U = np.zeros((n, 4))
+    XD = np.zeros(n)
+    SAT = np.zeros(n, dtype=bool)
+    dtheta = 0.0
+    h = Ts / substeps
+    status, msg = "ok", "completed"
+    k_done = n
+    for k in range(n):
+        x_des = reference(t[k])
+        out = ctrl.update(x_des, x[0], x[1], dtheta)
+        X[k] = x
+        E[k] = (x[0], x[1], out["theta_hat"])
+        U[k] = (out["phi"], out["f"], out["phi_ff"], out["f_ff"])
+        XD[k] = x_des
+        SAT[k] = out["saturated"]
+        u = np.array([out["phi"], out["f"]])
+        th_before = x[2]
+        for _ in range(substeps):
+            k1 = f(x, u)
+            k2 = f(x + 0.5 * h * k1, u)
+            k3 = f(x + 0.5 * h * k2, u)
+            k4 = f(x + h * k3, u)
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        dtheta = x[2] - th_before  # the exact integral of theta_dot over the period
+        if not np.all(np.isfinite(x)) or abs(x[0]) > 2.0 or abs(x[2]) > math.pi / 2:
+            status, msg = "diverged", f"diverged at t = {t[k] + Ts:.1f} ms"
+            k_done = k + 1
+            break
+    return LoopResult(t[:k_done], X[:k_done], E[:k_done], U[:k_done], XD[:k_done], SAT[:k_done], status=status,
+                      message=msg)
+
+
+def run_averaged(design: ControllerDesign, lm, reference, duration_ms: float, **kw) -> LoopResult:
+    """The loop on the stroke-averaged design model (guf.averaged.LongitudinalModel)."""
+    return run_model(design, lm, reference, duration_ms, **kw)
+
+
+def run_linear(design: ControllerDesign, reference, duration_ms: float, **kw) -> LoopResult:
+    """The loop on the linearisation the design was made on: dx/dt = A (x - X*) + B (u - U*)."""
+    A, B = design.lin.A, design.lin.B
+    x0, u0 = design.lin.trim.x, design.lin.trim.u
+    return run_model(design, lambda x, u: A @ (x - x0) + B @ (u - u0), reference, duration_ms, **kw)
+
+
+def beat_average(t: np.ndarray, x: np.ndarray, period: float, beats: int = 5) -> np.ndarray:
+    """Moving average over ``beats`` wingbeat periods (removes the wingbeat oscillation for the metrics)."""
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    n = max(1, int(round(beats * period / dt)))
+    k = np.ones(n) / n
+    out = np.full(x.shape, np.nan)
+    if x.size >= n:
+        out[n // 2: n // 2 + x.size - n + 1] = np.convolve(x, k, mode="valid")
+    return out  # NaN where the window does not fit: the ends carry no average
+
+
+def step_summary(res: LoopResult, reference: StepReference, period: float, window_ms: float = 1000.0) -> dict:
+    """Rise time, settling time, steady-state error, max |z_dot| and ranges, as the issue asks."""
+    from guf.design import step_metrics
+
+    t = res.t
+    xd = beat_average(t, res.state[:, 0], period)
+    step = reference.after - reference.before
+    m = step_metrics(t, xd - reference.before, reference.t_step, step)
+    tail = t >= t[-1] - window_ms
+    ss = float(np.nanmean(xd[tail]) - reference.after)
+    ss_hat = float(np.nanmean(beat_average(t, res.estimate[:, 0], period)[tail]) - reference.after)
+    return {
+        "set_point_m_s": reference.after,
+        "rise_time_ms": m["rise_time_ms"],
+        "settling_time_ms": m["settling_time_ms"],
+        "overshoot_percent": m["overshoot_percent"],
+        "steady_state_error_m_s": ss,
+        "steady_state_error_relative": ss / reference.after if reference.after else None,
+        "steady_state_estimate_error_m_s": ss_hat,
+        "max_abs_z_dot_m_s": float(np.max(np.abs(res.state[:, 1]))),
+        "theta_range_deg": [float(np.degrees(res.state[:, 2].min())), float(np.degrees(res.state[:, 2].max()))],
+        "f_range_hz": [float(res.command[:, 1].min() * 1e3), float(res.command[:, 1].max() * 1e3)],
+        "phi_range_deg": [float(np.degrees(res.command[:, 0].min())), float(np.degrees(res.command[:, 0].max()))],
+        "saturated_fraction": float(np.mean(res.saturated)),
+        "metrics_note": "rise/settling/steady state on the wingbeat-averaged speed; steady state over the last "
+                        f"{window_ms:g} ms; max |z_dot| and ranges on the raw signals",
+        "status": res.status,
+    }
+
+
+def measure_delay_margin(run_with_delay, Ts: float, max_steps: int = 400, growth_limit: float = 3.0) -> dict:
+    """Smallest pitch-rate delay (whole controller steps) at which the loop loses stability.
+
+    run_with_delay(n) returns a LoopResult for a delay of n steps; the loop counts as
+    unstable when its pitch deviation from the final second's mean grows: the peak
+    over the last third exceeds ``growth_limit`` times the peak over the middle third,
+    or the run diverged.
+    """
+
+    def unstable(n):
+        r = run_with_delay(n)
+        if r.status != "ok":
+            return True
+        th = r.state[:, 2] - np.mean(r.state[-int(1000 / Ts):, 2])
+        m = th.size // 3
+        a = np.max(np.abs(th[m:2 * m])) + 1e-12
+        b = np.max(np.abs(th[2 * m:]))
+        return b > growth_limit * a
+
+    lo, hi = 0, None
+    n = 1
+    while n <= max_steps:
+        if unstable(n):
+            hi = n
+            break
+        lo = n
+        n *= 2
+    if hi is None:
+        return {"delay_margin_ms": None, "note": f"stable up to {lo * Ts:g} ms"}
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if unstable(mid):
+            hi = mid
+        else:
+            lo = mid
+    return {"stable_delay_ms": lo * Ts, "unstable_delay_ms": hi * Ts, "delay_margin_ms": 0.5 * (lo + hi) * Ts}
