@@ -205,6 +205,32 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
 FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _translational_weights(coef_id, U2, Vc, k):
+    """Weights (of c_hat, of V_c) of a strip's lift + drag: U2 = |V_c|^2, Vc = V_c . c_hat, k = rho c dr / 2.
+
+    Lift k U^2 C_L e_L with e_L = (c_hat - cos(a) V_c/U) / sin(a), drag -k U^2 C_D V_c / U.
+    fmech's set needs no trigonometry (C_L / sin a = 3.3207 cos a) and no branch, so the
+    strip loop vectorises; U = 0 gives zero forces through U2 = 0.
+    """
+    if coef_id == 0:
+        U = math.sqrt(U2)
+        inv = 1.0 / max(U, 1e-150)
+        ca = min(max(Vc * inv, -1.0), 1.0)
+        q = k * U2
+        wc = q * 3.3207 * ca
+        return wc, -(wc * ca + q * (3.1670 * (1.0 - ca * ca) + 0.4123)) * inv
+    if U2 <= 1e-300:
+        return 0.0, 0.0
+    U = math.sqrt(U2)
+    ca = min(max(Vc / U, -1.0), 1.0)
+    q = k * U2
+    cl, cd = force_coefficients(math.acos(ca), coef_id)
+    sa2 = 1.0 - ca * ca
+    kl = q * cl / math.sqrt(sa2) if sa2 > 1e-300 else 0.0
+    return kl, -(kl * ca + q * cd) / U
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
                 F, M):
@@ -269,63 +295,26 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
         T_c = T_v = T_vr = T_n = T_k = T_kr = 0.0  # the same weighted by r (moment arm along s)
         am = 1.0 if added_mass else 0.0
         half_rho = 0.5 * rho
-        if coef_id == 0:
-            # fmech set: branch-free loop (vectorisable); U = 0 gives zero forces through q = 0
-            for i in range(r.shape[0]):
-                ri = r[i]
-                ci = c[i]
-                q0 = ci * dr[i]
-                U2 = a2 + ri * (2.0 * ab + ri * b2)
-                U = math.sqrt(U2)
-                inv = 1.0 / max(U, 1e-150)
-                ca = min(max((ac + ri * bc) * inv, -1.0), 1.0)
-                q = half_rho * q0 * U2
-                wc = q * 3.3207 * ca
-                wv = -(wc * ca + q * (3.1670 * (1.0 - ca * ca) + 0.4123)) * inv
-                wk = c_rot * rho * oms * ci * q0
-                wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
-                S_c += wc
-                S_v += wv
-                S_vr += wv * ri
-                S_n += wn
-                S_k += wk
-                S_kr += wk * ri
-                T_c += wc * ri
-                T_v += wv * ri
-                T_vr += wv * ri * ri
-                T_n += wn * ri
-                T_k += wk * ri
-                T_kr += wk * ri * ri
-        else:
-            for i in range(r.shape[0]):
-                ri = r[i]
-                ci = c[i]
-                q0 = ci * dr[i]
-                U2 = a2 + ri * (2.0 * ab + ri * b2)
-                wc = wv = 0.0
-                if U2 > 1e-300:
-                    U = math.sqrt(U2)
-                    ca = min(max((ac + ri * bc) / U, -1.0), 1.0)
-                    q = half_rho * q0 * U2
-                    cl, cd = force_coefficients(math.acos(ca), coef_id)
-                    sa2 = 1.0 - ca * ca
-                    kl = q * cl / math.sqrt(sa2) if sa2 > 1e-300 else 0.0
-                    wc = kl
-                    wv = -(kl * ca + q * cd) / U
-                wk = c_rot * rho * oms * ci * q0
-                wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
-                S_c += wc
-                S_v += wv
-                S_vr += wv * ri
-                S_n += wn
-                S_k += wk
-                S_kr += wk * ri
-                T_c += wc * ri
-                T_v += wv * ri
-                T_vr += wv * ri * ri
-                T_n += wn * ri
-                T_k += wk * ri
-                T_kr += wk * ri * ri
+        for i in range(r.shape[0]):
+            ri = r[i]
+            ci = c[i]
+            q0 = ci * dr[i]
+            wc, wv = _translational_weights(coef_id, a2 + ri * (2.0 * ab + ri * b2), ac + ri * bc,
+                                            half_rho * q0)
+            wk = c_rot * rho * oms * ci * q0
+            wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
+            S_c += wc
+            S_v += wv
+            S_vr += wv * ri
+            S_n += wn
+            S_k += wk
+            S_kr += wk * ri
+            T_c += wc * ri
+            T_v += wv * ri
+            T_vr += wv * ri * ri
+            T_n += wn * ri
+            T_k += wk * ri
+            T_kr += wk * ri * ri
         fx = S_c * cx + S_v * Ax + S_vr * Bx + S_n * nx + S_k * SAx + S_kr * SBx
         fy = S_c * cy + S_v * Ay + S_vr * By + S_n * ny + S_k * SAy + S_kr * SBy
         fz = S_c * cz + S_v * Az + S_vr * Bz + S_n * nz + S_k * SAz + S_kr * SBz
