@@ -172,3 +172,16 @@ def test_cli_trim_and_envelope_json(capsys):
     assert e.value.code == 0
     d = json.loads(capsys.readouterr().out)
     assert len(d["trims"]) == 6 and len(d["feedforward"]["f_khz"]) == 3
+
+
+def test_pitch_damping_option_adds_the_wings_pitch_damping(lm, lin):
+    """Beyond the paper: fitting the pitch-rate dependence gives A[3,3] < 0 and damps the pitch-surge pair."""
+    grid = dataclasses.replace(FitGrid(), v_xb=(-0.1, 0.7, 6), v_zb=(-0.4, 0.4, 6), frequency=(0.15, 0.26, 5),
+                               mean_stroke=(-0.349, 0.349, 5), n_phase=60, n_holdout=20)
+    fit = build_fit(FlyModel(), grid, pitch_damping=True)
+    lmq = LongitudinalModel(model=FlyModel(), fit=fit, pitch_damping=True)
+    L = linearisation_at(lmq, 0.25)
+    assert L.A[3, 3] < -0.005  # the full model's wingbeat-averaged pitch damping (~ -0.02 /ms)
+    assert lin.A[3, 3] == 0.0  # the paper's structure has none
+    up = max(L.eigenvalues.real)
+    assert 0 < up < max(lin.eigenvalues.real)
