@@ -1,0 +1,1 @@
+"""The fly's vision: compound eye, scenes, rendering, motion detectors."""
