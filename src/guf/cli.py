@@ -280,6 +280,15 @@ def report_forces(out, coefficients):
     click.echo(f"wrote {out}/")
 
 
+def _register_vision():
+    from guf.vision.cli import eye as _eye
+
+    app.add_command(_eye)
+
+
+_register_vision()
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     """Entry point of the console script: one-line errors, non-zero exit codes."""
     try:
