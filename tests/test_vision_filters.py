@@ -1,0 +1,102 @@
+"""Matched filters and velocity estimates (issue 7, paper §IV.B.3-4)."""
+
+import numpy as np
+import pytest
+
+from guf.vision.eye import Eye
+from guf.vision.filters import (MatchedFilter, Motion, SaturationError, VelocityFit, corridor_for_vision,
+                                fit_response, g, linear_estimator, paper_filters, record)
+from guf.vision.render import Renderer
+
+H = 60.0  # mm above the floor
+
+
+@pytest.fixture(scope="module")
+def eye():
+    return Eye.icosphere()
+
+
+@pytest.fixture(scope="module")
+def filters(eye):
+    return paper_filters(eye, height_mm=H)
+
+
+@pytest.fixture(scope="module")
+def corridor_sweep(eye, filters):
+    mx, mz = filters
+    sc = corridor_for_vision()
+    ren = Renderer.of(eye, sc)
+    vs = np.linspace(0.0, 0.5, 11)
+    out = []
+    for v in vs:
+        m, _ = record(eye, sc, Motion((0.0, 0.0, H), (v, 0.0, 0.0), average_ms=400.0), renderer=ren)
+        out.append(m)
+    return vs, np.array(out), ren, sc
+
+
+def test_filters_are_unit_vectors_with_provenance(filters, tmp_path):
+    mx, mz = filters
+    for m in (mx, mz):
+        assert np.linalg.norm(m.m) == pytest.approx(1.0, abs=1e-12)
+        assert m.meta["eye"] and m.meta["scene"] and m.meta["motion"]["velocity_mm_ms"]
+    mx.save(tmp_path / "m_x.npz")
+    back = MatchedFilter.load(tmp_path / "m_x.npz")
+    np.testing.assert_array_equal(back.m, mx.m)
+    import json
+
+    assert back.meta == json.loads(json.dumps(mx.meta)) and back.axis == "x" and back.meta["scene"] == "floor"
+    # the two filters see different motions: nearly orthogonal
+    assert abs(mx.m @ mz.m) < 0.2
+
+
+def test_forward_estimate_near_the_operating_point(filters, corridor_sweep):
+    """Issue 7 / paper Fig. 7: within 0.02 m/s of the truth near 0.25 m/s; saturation flagged."""
+    mx, _ = filters
+    vs, eps, _, _ = corridor_sweep
+    f = mx.output(eps)
+    assert np.all(np.diff(f[:6]) > 0)  # monotonic up to the operating point
+    fit = fit_response(vs, f, operating_point=0.25)
+    est, sat = fit.estimate(f)
+    near = (vs >= 0.2) & (vs <= 0.3)
+    assert np.all(np.abs(est[near] - vs[near]) <= 0.02)
+    assert not np.any(sat[vs <= 0.3])
+    # beyond the monotonic branch the estimate is flagged, not silently wrong
+    far = vs >= 0.4
+    assert np.all(sat[far] | (np.abs(est[far] - vs[far]) <= 0.02))
+    with pytest.raises(SaturationError, match="beyond the monotonic branch"):
+        fit.estimate(np.array([10.0 * fit.f_max]), strict=True)
+
+
+def test_vertical_estimate_unaffected_by_forward_speed(eye, filters, corridor_sweep):
+    _, mz = filters
+    _, _, ren, sc = corridor_sweep
+    for vz in (-0.05, 0.05):
+        outs = []
+        for vx in (0.0, 0.25):
+            m, _ = record(eye, sc, Motion((0.0, 0.0, H), (vx, 0.0, vz), average_ms=400.0), renderer=ren)
+            outs.append(mz.output(m))
+        assert np.sign(outs[0]) == np.sign(vz)
+        assert abs(outs[1] - outs[0]) < 0.02 * abs(outs[0])
+
+
+def test_fit_inverse_round_trip_and_odd_fits():
+    v = np.linspace(0, 0.3, 13)
+    f = g(v, 0.8, 9.0)
+    fit = fit_response(v, f, min_slope=0.0)
+    est, sat = fit.estimate(f)
+    np.testing.assert_allclose(est, v, atol=1e-6)
+    assert not sat.any()
+    vz = np.linspace(-0.1, 0.1, 9)
+    fz = np.sign(vz) * g(np.abs(vz), 1.0, 12.0)
+    fitz = fit_response(vz, fz, odd=True, min_slope=0.0)
+    ez, _ = fitz.estimate(fz)
+    np.testing.assert_allclose(ez, vz, atol=1e-6)
+    assert isinstance(fitz, VelocityFit) and fitz.odd
+
+
+def test_linear_estimator_on_the_sweep(filters, corridor_sweep):
+    """The Franz-Krapp-style linear estimator fits the calibration runs (compare with the matched filter)."""
+    vs, eps, _, _ = corridor_sweep
+    sel = vs <= 0.3
+    w = linear_estimator(eps[sel], vs[sel], ridge=1e-4)
+    assert np.max(np.abs(eps[sel] @ w - vs[sel])) < 0.02
