@@ -100,3 +100,22 @@ def test_linear_estimator_on_the_sweep(filters, corridor_sweep):
     sel = vs <= 0.3
     w = linear_estimator(eps[sel], vs[sel], ridge=1e-4)
     assert np.max(np.abs(eps[sel] @ w - vs[sel])) < 0.02
+
+
+def test_cli_vision_calibrate(tmp_path):
+    """`guf vision calibrate` builds filters and fits, draws Figs. 5-7, and they load back for the closed loop."""
+    from guf.cli import main
+    from guf.vision.calibrate import load
+
+    with pytest.raises(SystemExit) as e:
+        main(["vision", "calibrate", "--out", str(tmp_path)])
+    assert e.value.code == 0
+    for f in ("m_x.npz", "m_z.npz", "calibration.json", "fig5.png", "fig6.png", "fig7.png"):
+        assert (tmp_path / f).stat().st_size > 500
+    mx, mz, fx, fz = load(tmp_path)
+    assert mx.axis == "x" and mz.axis == "z" and fz.odd and not fx.odd
+    import json
+
+    c = json.loads((tmp_path / "calibration.json").read_text())
+    assert c["max_error_near_operating_point_m_s"] <= 0.02
+    assert c["vertical_change_with_forward_speed_m_s"] < 0.005

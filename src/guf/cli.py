@@ -280,6 +280,30 @@ def report_forces(out, coefficients):
     click.echo(f"wrote {out}/")
 
 
+@app.group("vision")
+def vision_group():
+    """Motion vision: EMDs, matched filters, velocity estimates."""
+
+
+@vision_group.command("calibrate")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
+@click.option("--eye-map", type=click.Path(path_type=Path, exists=True, dir_okay=False), default=None,
+              help="CSV of receptor unit vectors (default: the 642-facet icosphere).")
+@click.option("--acceptance-deg", type=float, default=7.53, show_default=True)
+@click.option("--tau-ms", type=float, default=35.0, show_default=True, help="EMD delay time constant.")
+def vision_calibrate(out, eye_map, acceptance_deg, tau_ms):
+    """Build the matched filters and velocity fits and draw the paper's Figs. 5-7."""
+    from guf.vision.calibrate import calibrate
+    from guf.vision.emd import EMDParams
+    from guf.vision.eye import Eye
+
+    eye = Eye.from_csv(eye_map, acceptance_deg=acceptance_deg) if eye_map else Eye.icosphere(acceptance_deg=acceptance_deg)
+    r = calibrate(out, eye=eye, emd=EMDParams(tau=tau_ms))
+    click.echo(f"forward fit a={r['fit_x']['a']:.4f} b={r['fit_x']['b']:.3f} (monotonic to {r['fit_x']['v_max_m_s']:.3f} m/s); "
+               f"largest error near 0.25 m/s {r['max_error_near_operating_point_m_s']:.4f} m/s; "
+               f"vertical estimate moves {r['vertical_change_with_forward_speed_m_s']:.4f} m/s with forward speed; wrote {out}/")
+
+
 def _register_vision():
     from guf.vision.cli import eye as _eye
 

@@ -1,0 +1,190 @@
+"""Vision calibration: matched filters, response fits and the paper's Figs. 5-7.
+
+``calibrate(out)`` builds m_x and m_z from the stereotyped motions, sweeps
+forward (0-0.5 m/s) and vertical (+-0.1 m/s, at 0 and 0.25 m/s forward) speeds
+in the corridor with the head level (the paper's assumption, so the trimmed
+body pitch does not enter), fits eq. 18 for each axis, fits the linear
+estimator beside it, and writes:
+
+    m_x.npz, m_z.npz         the filters with their provenance
+    calibration.json         the fits, the sweeps, both estimators' errors
+    fig5.png fig6.png fig7.png
+
+The closed loop reuses the filters and fits (:func:`load`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from guf._version import __version__
+from guf.io import atomic_write_json
+from guf.plots import figure, save
+from guf.vision.emd import EMDArray, EMDParams, grating_response_closed_form
+from guf.vision.eye import Eye
+from guf.vision.filters import (MatchedFilter, Motion, VelocityFit, corridor_for_vision, fit_response,
+                                linear_estimator, paper_filters, record)
+from guf.vision.render import Renderer
+
+HEIGHT_MM = 60.0
+OPERATING_POINT = 0.25
+
+
+def pair_response(wavelength, spacing, speed, h=1.0, c=0.4, tau=35.0, blur=0.0, periods=6):
+    """Mean response of one simulated pair to a drifting grating (for Fig. 5); angles in rad."""
+    k = 2 * np.pi / wavelength
+    amp = c * math.exp(-(np.pi**2) * blur**2 / (4 * math.log(2) * wavelength**2))
+    w = k * abs(speed)
+    T = 2 * np.pi / w
+    n_settle = int(12 * tau / h)
+    n_avg = int(round(periods * T / h))
+    e = EMDArray(np.array([[0, 1]]), h, EMDParams(tau=tau))
+    xs = np.array([spacing, 0.0])
+    acc = []
+    for i in range(n_settle + n_avg + 1):
+        r = e.step(0.5 + amp * np.sin(k * (xs - speed * i * h)))[0]
+        if i >= n_settle:
+            acc.append(r)
+    return float(np.trapezoid(np.array(acc), dx=h) / (n_avg * h))
+
+
+def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), average_ms: float = 600.0) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    eye = eye or Eye.icosphere()
+    mx, mz = paper_filters(eye, height_mm=HEIGHT_MM, emd=emd)
+    mx.save(out / "m_x.npz")
+    mz.save(out / "m_z.npz")
+    sc = corridor_for_vision()
+    ren = Renderer.of(eye, sc)
+    vx = np.linspace(0.0, 0.5, 21)
+    eps_x = np.array([record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
+                             renderer=ren)[0] for v in vx])
+    fx = mx.output(eps_x)
+    fit_x = fit_response(vx, fx, operating_point=OPERATING_POINT)
+    est_x, sat_x = fit_x.estimate(fx)
+    vz = np.linspace(-0.1, 0.1, 9)
+    fz = {}
+    eps_z = {}
+    for v_fwd in (0.0, 0.25):
+        # a shorter window keeps the climbing/sinking eye between 15 and 105 mm above the floor
+        eps_z[v_fwd] = np.array([record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v_fwd, 0.0, v), average_ms=300.0),
+                                        emd=emd, renderer=ren)[0] for v in vz])
+        fz[v_fwd] = mz.output(eps_z[v_fwd])
+    fit_z = fit_response(vz, fz[0.0], odd=True)
+    est_z = {k: fit_z.estimate(v)[0] for k, v in fz.items()}
+    # linear estimator on the same runs (forward: the monotonic branch)
+    sel = vx <= fit_x.v_max + 1e-9
+    w_x = linear_estimator(eps_x[sel], vx[sel], ridge=1e-4)
+    lin_x = eps_x @ w_x
+    near = (vx >= 0.2) & (vx <= 0.3)
+    res = {
+        "guf_version": __version__,
+        "eye": eye.name, "n_receptors": eye.n_receptors, "n_detectors": int(eye.pairs.shape[0]),
+        "emd": asdict(emd), "height_mm": HEIGHT_MM, "corridor": sc.name,
+        "fit_x": fit_x.to_dict(), "fit_z": fit_z.to_dict(),
+        "forward_sweep": {"speed_m_s": vx.tolist(), "filter_output": fx.tolist(), "estimate_m_s": est_x.tolist(),
+                          "saturated": sat_x.astype(int).tolist(), "linear_estimate_m_s": lin_x.tolist()},
+        "vertical_sweep": {"speed_m_s": vz.tolist(),
+                           **{f"forward_{k:g}": {"filter_output": fz[k].tolist(), "estimate_m_s": est_z[k].tolist()}
+                              for k in fz}},
+        "max_error_near_operating_point_m_s": float(np.max(np.abs(est_x[near] - vx[near]))),
+        "linear_estimator_max_error_on_branch_m_s": float(np.max(np.abs(lin_x[sel] - vx[sel]))),
+        "paper_estimator_max_error_on_branch_m_s": float(np.max(np.abs(est_x[sel] - vx[sel]))),
+        "vertical_change_with_forward_speed_m_s": float(np.max(np.abs(est_z[0.25] - est_z[0.0]))),
+    }
+    atomic_write_json(out / "calibration.json", res)
+    np.save(out / "w_linear_x.npy", w_x)
+    _fig5(out / "fig5.png", eye)
+    _fig6(out / "fig6.png", eye, mx)
+    _fig7(out / "fig7.png", vx, est_x, sat_x, lin_x, vz, est_z)
+    return res
+
+
+def load(folder) -> tuple[MatchedFilter, MatchedFilter, VelocityFit, VelocityFit]:
+    """The filters and fits written by :func:`calibrate`."""
+    folder = Path(folder)
+    mx = MatchedFilter.load(folder / "m_x.npz")
+    mz = MatchedFilter.load(folder / "m_z.npz")
+    c = json.loads((folder / "calibration.json").read_text())
+
+    def vf(d):
+        return VelocityFit(d["a"], d["b"], d["v_max_m_s"], d["odd"], d["f_max"])
+
+    return mx, mz, vf(c["fit_x"]), vf(c["fit_z"])
+
+
+def _fig5(path, eye):
+    dphi = math.radians(float(np.mean(eye.neighbour_angles_deg())))
+    blur = math.radians(eye.acceptance_deg)
+    fig, ax = figure(1, 1, width=4.8, height=3.2)
+    a = ax[0, 0]
+    tf = np.logspace(-0.5, 1.6, 14)  # temporal frequency, Hz
+    tt = np.logspace(-0.5, 1.6, 200)
+    for lam_deg, col in ((20.0, "C0"), (40.0, "C1")):
+        lam = math.radians(lam_deg)
+        sim = [pair_response(lam, dphi, f * 1e-3 * lam, blur=blur) for f in tf]
+        cf = grating_response_closed_form(0.4, lam, dphi, tt * 1e-3 * lam, blur=blur)
+        a.semilogx(tt, cf, "-", color=col, label=f"closed form, λ = {lam_deg:g}°")
+        a.semilogx(tf, sim, "o", ms=3, color=col, label=f"guf EMD, λ = {lam_deg:g}°")
+    a.axvline(1e3 / (2 * math.pi * 35.0), color="grey", ls=":", lw=0.8)
+    a.set_xlabel("temporal frequency v/λ (Hz)")
+    a.set_ylabel("mean EMD response")
+    a.set_title(f"HR-EMD, τ = 35 ms, Δφ = {math.degrees(dphi):.2f}°, Δρ = {eye.acceptance_deg:g}°")
+    a.legend(fontsize=7)
+    save(fig, path)
+
+
+def _fig6(path, eye, mx):
+    d = eye.directions_E
+    P = eye.pairs
+    w = mx.m / np.max(np.abs(mx.m))
+    fig, ax = figure(1, 2, width=7.5, height=3.8)
+    for a, sgn, title in ((ax[0, 0], 1.0, "front hemisphere (looking forward)"),
+                          (ax[0, 1], -1.0, "rear hemisphere (looking backward)")):
+        A, B = d[P[:, 0]], d[P[:, 1]]
+        mid = 0.5 * (A + B)
+        keep = sgn * mid[:, 0] > 0
+        # orthographic view along +-x: horizontal = -y (right) for the front, +y for the rear; vertical = z
+        hx = -sgn * mid[keep, 1]
+        hz = mid[keep, 2]
+        dvec = (A - B)[keep]
+        dvec /= np.linalg.norm(dvec, axis=1, keepdims=True)
+        u = -sgn * dvec[:, 1] * w[keep]
+        v = dvec[:, 2] * w[keep]
+        a.quiver(hx, hz, u, v, angles="xy", scale_units="xy", scale=12.0, width=0.004, color="k")
+        a.add_patch(__import__("matplotlib.patches", fromlist=["Circle"]).Circle((0, 0), 1.0, fill=False, lw=0.6))
+        a.set_aspect("equal")
+        a.set_xlim(-1.1, 1.1)
+        a.set_ylim(-1.1, 1.1)
+        a.set_title(title)
+        a.set_xticks([])
+        a.set_yticks([])
+    save(fig, path)
+
+
+def _fig7(path, vx, est_x, sat_x, lin_x, vz, est_z):
+    fig, ax = figure(1, 2, width=7.5, height=3.3)
+    a = ax[0, 0]
+    a.plot([0, 0.5], [0, 0.5], "k:", lw=0.8, label="truth")
+    ok = ~sat_x
+    a.plot(vx[ok], est_x[ok], "s", mfc="none", ms=5, label="matched filter, eq. 18")
+    a.plot(vx[~ok], est_x[~ok], "x", ms=5, color="C3", label="saturated (flagged)")
+    a.plot(vx, lin_x, ".", ms=4, color="C2", label="linear estimator")
+    a.axvline(OPERATING_POINT, color="grey", lw=0.6, ls="--")
+    a.set_xlabel("true forward speed (m/s)")
+    a.set_ylabel("estimate (m/s)")
+    a.legend(fontsize=7)
+    b = ax[0, 1]
+    b.plot([-0.1, 0.1], [-0.1, 0.1], "k:", lw=0.8)
+    for k, m in (("0", "s"), ("0.25", "o")):
+        b.plot(vz, est_z[float(k)], m, mfc="none", ms=5, label=f"forward {k} m/s")
+    b.set_xlabel("true vertical speed (m/s)")
+    b.set_ylabel("estimate (m/s)")
+    b.legend(fontsize=7)
+    save(fig, path)
