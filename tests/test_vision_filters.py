@@ -9,6 +9,7 @@ from guf.vision.filters import (MatchedFilter, Motion, SaturationError, Velocity
 from guf.vision.render import Renderer
 
 H = 60.0  # mm above the floor
+_SERIES: list = []  # the per-frame EMD vectors of the corridor sweep
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +29,13 @@ def corridor_sweep(eye, filters):
     ren = Renderer.of(eye, sc)
     vs = np.linspace(0.0, 0.5, 11)
     out = []
+    series = []
     for v in vs:
-        m, _ = record(eye, sc, Motion((0.0, 0.0, H), (v, 0.0, 0.0), average_ms=400.0), renderer=ren)
+        m, ser = record(eye, sc, Motion((0.0, 0.0, H), (v, 0.0, 0.0), average_ms=400.0), renderer=ren,
+                        keep_series=True)
         out.append(m)
+        series.append(ser)
+    _SERIES[:] = series
     return vs, np.array(out), ren, sc
 
 
@@ -92,6 +97,20 @@ def test_fit_inverse_round_trip_and_odd_fits():
     ez, _ = fitz.estimate(fz)
     np.testing.assert_allclose(ez, vz, atol=1e-6)
     assert isinstance(fitz, VelocityFit) and fitz.odd
+
+
+def test_noise_weighted_estimator_is_unbiased_on_the_linear_branch(corridor_sweep):
+    """Franz & Krapp: w = C^-1 t / (t^T C^-1 t) estimates the speed without bias where the EMDs are linear,
+    and with less frame-to-frame noise than the matched filter."""
+    from guf.vision.filters import noise_weighted_estimator
+
+    vs, eps, _, _ = corridor_sweep
+    series = _SERIES
+    w = noise_weighted_estimator(series, vs, v_max=0.15)
+    sel = vs <= 0.1
+    assert np.max(np.abs(eps[sel] @ w - vs[sel])) < 0.01
+    k = int(np.argmin(np.abs(vs - 0.1)))
+    assert np.std(series[k] @ w) < 0.01
 
 
 def test_linear_estimator_on_the_sweep(filters, corridor_sweep):

@@ -28,7 +28,7 @@ from guf.plots import figure, save
 from guf.vision.emd import EMDArray, EMDParams, grating_response_closed_form
 from guf.vision.eye import Eye
 from guf.vision.filters import (MatchedFilter, Motion, VelocityFit, corridor_for_vision, fit_response,
-                                linear_estimator, paper_filters, record)
+                                noise_weighted_estimator, paper_filters, record)
 from guf.vision.render import Renderer
 
 HEIGHT_MM = 60.0
@@ -63,8 +63,9 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
     sc = corridor_for_vision()
     ren = Renderer.of(eye, sc)
     vx = np.linspace(0.0, 0.5, 21)
-    eps_x = np.array([record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
-                             renderer=ren)[0] for v in vx])
+    runs = [record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
+                   renderer=ren, keep_series=True) for v in vx]
+    eps_x = np.array([r[0] for r in runs])
     fx = mx.output(eps_x)
     fit_x = fit_response(vx, fx, operating_point=OPERATING_POINT)
     est_x, sat_x = fit_x.estimate(fx)
@@ -78,10 +79,14 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
         fz[v_fwd] = mz.output(eps_z[v_fwd])
     fit_z = fit_response(vz, fz[0.0], odd=True)
     est_z = {k: fit_z.estimate(v)[0] for k, v in fz.items()}
-    # linear estimator on the same runs (forward: the monotonic branch)
+    # Franz & Krapp's noise-weighted linear estimator on the same runs (forward: the monotonic branch)
     sel = vx <= fit_x.v_max + 1e-9
-    w_x = linear_estimator(eps_x[sel], vx[sel], ridge=1e-4)
+    w_x = noise_weighted_estimator([r[1] for r in runs], vx, v_max=0.15)
     lin_x = eps_x @ w_x
+    # instantaneous estimates (one EMD frame, no averaging): their spread is what the noise weighting reduces
+    k_op = int(np.argmin(np.abs(vx - OPERATING_POINT)))
+    inst_lin = runs[k_op][1] @ w_x
+    inst_paper = fit_x.estimate(runs[k_op][1] @ mx.m)[0]
     near = (vx >= 0.2) & (vx <= 0.3)
     res = {
         "guf_version": __version__,
@@ -95,6 +100,8 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
                               for k in fz}},
         "max_error_near_operating_point_m_s": float(np.max(np.abs(est_x[near] - vx[near]))),
         "linear_estimator_max_error_on_branch_m_s": float(np.max(np.abs(lin_x[sel] - vx[sel]))),
+        "instantaneous_sd_at_operating_point_m_s": {"paper_matched_filter": float(np.std(inst_paper)),
+                                                    "noise_weighted_linear": float(np.std(inst_lin))},
         "paper_estimator_max_error_on_branch_m_s": float(np.max(np.abs(est_x[sel] - vx[sel]))),
         "vertical_change_with_forward_speed_m_s": float(np.max(np.abs(est_z[0.25] - est_z[0.0]))),
     }
@@ -175,7 +182,7 @@ def _fig7(path, vx, est_x, sat_x, lin_x, vz, est_z):
     ok = ~sat_x
     a.plot(vx[ok], est_x[ok], "s", mfc="none", ms=5, label="matched filter, eq. 18")
     a.plot(vx[~ok], est_x[~ok], "x", ms=5, color="C3", label="saturated (flagged)")
-    a.plot(vx, lin_x, ".", ms=4, color="C2", label="linear estimator")
+    a.plot(vx, lin_x, ".", ms=4, color="C2", label="noise-weighted linear (Franz & Krapp)")
     a.axvline(OPERATING_POINT, color="grey", lw=0.6, ls="--")
     a.set_xlabel("true forward speed (m/s)")
     a.set_ylabel("estimate (m/s)")

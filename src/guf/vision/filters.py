@@ -208,6 +208,30 @@ def fit_response(speeds: np.ndarray, outputs: np.ndarray, odd: bool = False, min
     return VelocityFit(float(a), float(b), v_top, odd, float(fr[vr <= v_top + 1e-12].max()))
 
 
+def noise_weighted_estimator(series: list, speeds: np.ndarray, v_max: float, ridge: float = 1e-2) -> np.ndarray:
+    """Franz & Krapp's optimal linear estimator on the EMD vector.
+
+    From calibration runs at ``speeds`` (each a time series (n_t, n_pairs) of EMD
+    vectors), the template is the slope t of the mean response with speed over
+    0 <= v <= v_max, and the noise covariance C is that of the responses about
+    their run means (the pattern noise of the textures sweeping past), pooled
+    over the runs. The weights w = C^-1 t / (t^T C^-1 t) give the unbiased
+    minimum-variance linear estimate v_hat = w . eps on the linear branch.
+    C is regularised by ``ridge`` times its mean diagonal.
+    """
+    v = np.asarray(speeds, float)
+    sel = v <= v_max + 1e-12
+    means = np.array([np.mean(s, axis=0) for s in series])
+    X = np.vstack([np.ones(sel.sum()), v[sel]]).T
+    coef, *_ = np.linalg.lstsq(X, means[sel], rcond=None)
+    t = coef[1]
+    resid = np.vstack([s - np.mean(s, axis=0) for s, k in zip(series, sel) if k])
+    C = resid.T @ resid / max(1, resid.shape[0] - 1)
+    C += ridge * np.trace(C) / C.shape[0] * np.eye(C.shape[0])
+    Ci_t = np.linalg.solve(C, t)
+    return Ci_t / (t @ Ci_t)
+
+
 def linear_estimator(eps: np.ndarray, v: np.ndarray, ridge: float = 1e-3) -> np.ndarray:
     """Weights w with v_hat = w . eps, by ridge regression of the true speed on the EMD vectors."""
     X = np.asarray(eps, float)
