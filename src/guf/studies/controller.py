@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import numpy as np
 from guf.averaged import LongitudinalModel
 from guf.closedloop import StepReference, measure_delay_margin, run_averaged, run_full, step_summary
 from guf.design import analysis, design_from_model, paper_preset
+from guf.studies import parse_out
 from guf.io import atomic_write_json, atomic_write_text
 from guf.plant import FlyPlant, initial_state
 
@@ -137,11 +137,9 @@ def report(res) -> str:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs"))
-    a = ap.parse_args()
-    run(a.out)
-    print(f"wrote {a.out / 'controller.md'}")
+    out = parse_out(__doc__)
+    run(out)
+    print(f"wrote {out / 'controller.md'}")
 
 
 if __name__ == "__main__":

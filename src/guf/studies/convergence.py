@@ -11,7 +11,6 @@ Writes docs/integrator_convergence.png and docs/integrator_convergence.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from guf.forces import hover_trim
+from guf.studies import parse_out
 from guf.io import atomic_write_json
 from guf.model import FlyModel
 from guf.plant import METHODS, FlyPlant, initial_state
@@ -79,10 +79,7 @@ def run(out: Path) -> dict:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs"))
-    a = ap.parse_args()
-    res = run(a.out)
+    res = run(parse_out(__doc__))
     for method, rows in res["methods"].items():
         for r in rows:
             print(f"{method:5s} n={r['steps_per_beat']:4d} evals/beat={r['evaluations_per_beat']:5d} "

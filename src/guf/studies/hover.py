@@ -13,7 +13,6 @@ differences of the averaged wrench in x_dot, z_dot, theta, theta_dot).
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 from scipy.optimize import curve_fit
 
 from guf.forces import hover_trim
+from guf.studies import parse_out
 from guf.io import atomic_write_json
 from guf.kinematics import WingCommand
 from guf.model import FlyModel, averaged_wrench
@@ -123,12 +123,9 @@ def run(out: Path | None = None, duration_ms: float = 300.0, model: FlyModel | N
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs"))
-    a = ap.parse_args()
     import json
 
-    print(json.dumps(run(a.out), indent=2))
+    print(json.dumps(run(parse_out(__doc__)), indent=2))
 
 
 if __name__ == "__main__":

@@ -10,13 +10,13 @@ report with figures (docs/envelope.png).
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
 import numpy as np
 
 from guf.averaged import LongitudinalModel
+from guf.studies import parse_out
 from guf.io import atomic_write_json, atomic_write_text
 from guf.linear import envelope, linearisation_at
 from guf.model import FlyModel, averaged_wrench
@@ -219,11 +219,9 @@ The feedforward offsets follow: guf hovers at {hover.frequency * 1e3:.1f} Hz (pa
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("docs"))
-    a = ap.parse_args()
-    run(a.out)
-    print(f"wrote {a.out / 'linearisation.md'}")
+    out = parse_out(__doc__)
+    run(out)
+    print(f"wrote {out / 'linearisation.md'}")
 
 
 if __name__ == "__main__":
