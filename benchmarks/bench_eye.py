@@ -4,18 +4,64 @@ Measured inside compiled code (many frames in one kernel call) and from Python (
 frame, pose check off). Prints one JSON record.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_eye.py
+    python benchmarks/bench_eye.py --accuracy   # the accuracy tables of docs/vision.md (a few minutes)
 """
 
 import json
+import math
 import os
+import sys
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from guf.vision.eye import Eye  # noqa: E402
-from guf.vision.render import Renderer, render_frames_kernel  # noqa: E402
-from guf.vision.scene import corridor  # noqa: E402
+from guf.vision.render import Renderer, cast_rays_reference, offset_directions, render_fine, render_frames_kernel  # noqa: E402
+from guf.vision.scene import arena, corridor  # noqa: E402
+
+#: corridor poses (mm) of the accuracy table: centre line at several heights, near a wall
+ACCURACY_POSES = ((0, 0, 5), (0, 0, 20), (0, 0, 50), (0, 0, 200), (0, 40, 10), (0, -45, 100))
+
+
+def footprint_class(eye, scene_arrays, p, R, radius_sigma=3.0, n_rim=8):
+    """True for receptors whose acceptance out to radius_sigma lies on the surface its axis sees
+    (no edge, no horizon); False for those crossing an edge or a horizon."""
+    a = 2 * math.pi * np.arange(n_rim) / n_rim
+    off = radius_sigma * eye.sigma_rad * np.c_[np.cos(a), np.sin(a)]
+    d = eye.directions_E @ R.T
+    rim = offset_directions(eye.directions_E, off) @ R.T
+    i0, _ = cast_rays_reference(scene_arrays, np.asarray(p, float), d)
+    ir, _ = cast_rays_reference(scene_arrays, np.asarray(p, float), rim.reshape(-1, 3))
+    return np.all(ir.reshape(-1, n_rim) == i0[:, None], axis=1) & (i0 >= 0)
+
+
+def accuracy(n_grid=301):
+    """Max error (% of the texture amplitude) against render_fine for the corridor poses, and against
+    the blurred-grating closed form in the arena."""
+    eye = Eye.icosphere()
+    I3 = np.eye(3)
+    sc = corridor()
+    A = sc.arrays()
+    r = Renderer.of(eye, sc)
+    rows = []
+    for p in ACCURACY_POSES:
+        fine = render_fine(eye, A, p, I3, n_grid=n_grid)
+        e = np.abs(r.render(p, I3) - fine) / 0.5 * 100
+        inner = footprint_class(eye, A, p, I3)
+        rows.append({"pose_mm": p, "all_pct": e.max(), "one_surface_pct": e[inner].max(),
+                     "edge_or_horizon_pct": e[~inner].max(), "n_edge_or_horizon": int((~inner).sum())})
+        print(json.dumps(rows[-1]))
+    eq = np.nonzero(np.abs(eye.directions_E[:, 2]) < 1e-9)[0]
+    az = np.arctan2(eye.directions_E[eq, 1], eye.directions_E[eq, 0])
+    drho = math.radians(eye.acceptance_deg)
+    for n in (6, 12, 18, 24, 36):
+        v = Renderer.of(eye, arena(radius_mm=200.0, n_cycles=n)).render((0, 0, 100.0), I3)[eq]
+        lam = 2 * math.pi / n
+        expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * lam**2)) * np.cos(n * az)
+        print(json.dumps({"closed_form_lambda_deg": round(math.degrees(lam), 2),
+                          "max_err_pct": float(np.max(np.abs(v - expect)) / 0.5 * 100)}))
+    return rows
 
 
 def main(n_frames=2000):
@@ -51,4 +97,4 @@ def _t(fn):
 
 
 if __name__ == "__main__":
-    main()
+    accuracy() if "--accuracy" in sys.argv[1:] else main()

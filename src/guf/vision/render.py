@@ -227,25 +227,38 @@ def render_reference(sampling: Sampling, sc: SceneArrays, p_W_mm, R_WE) -> np.nd
     return L @ sampling.weights
 
 
-def render_fine(eye: Eye, sc: SceneArrays, p_W_mm, R_WE, receptors=None, n_grid: int = 801,
-                extent_sigma: float = 5.0) -> np.ndarray:
-    """Very finely sampled reference: point samples on an n_grid x n_grid azimuthal-equidistant grid over
-    +-extent_sigma sigma of each receptor's acceptance, weighted by the Gaussian and the area element
-    sin(r)/r, normalised. No pre-filter, so the grid must resolve the texture."""
+def render_fine(eye: Eye, sc: SceneArrays, p_W_mm, R_WE, receptors=None, n_grid: int = 401,
+                extent_sigma: float = 5.0, prefilter_cells: float = 1.5) -> np.ndarray:
+    """Very finely sampled reference: samples on an n_grid x n_grid azimuthal-equidistant grid over
+    +-extent_sigma of each receptor's acceptance, weighted by the Gaussian and the area element
+    sin(r)/r, normalised.
+
+    prefilter_cells > 0 (default 1.5): each grid sample is pre-filtered analytically by a Gaussian of
+    s = prefilter_cells x the grid spacing h, and the grid Gaussian is narrowed to sqrt(sigma^2 - s^2)
+    (Gaussians compose), so the total weight is the receptor's Gaussian. Texture finer than the grid
+    (towards a horizon, where point samples alias) is then attenuated instead of aliased; s is ~30x
+    smaller than the renderer's own pre-filter, so the pre-filter's own approximations (per-ray
+    surface, quadratic phase) act only on a scale of ~s. prefilter_cells = 0 is plain point sampling.
+    Validated by convergence in n_grid and prefilter_cells (docs/vision.md)."""
     p = np.asarray(p_W_mm, float)
     R = np.asarray(R_WE, float)
     idx = np.arange(eye.n_receptors) if receptors is None else np.atleast_1d(receptors)
     sig = eye.sigma_rad
-    x = np.linspace(-extent_sigma * sig, extent_sigma * sig, n_grid)
+    h = 2.0 * extent_sigma * sig / (n_grid - 1)
+    s = prefilter_cells * h
+    if not (0.0 <= s < 0.5 * sig):
+        raise GufError(f"render_fine: pre-filter {s:g} rad must lie in [0, sigma/2) (n_grid too small?)")
+    sg = math.sqrt(sig * sig - s * s)
+    x = np.linspace(-extent_sigma * sg, extent_sigma * sg, n_grid)
     X, Y = np.meshgrid(x, x)
     off = np.c_[X.ravel(), Y.ravel()]
     r = np.hypot(off[:, 0], off[:, 1])
-    w = np.exp(-0.5 * (r / sig) ** 2) * np.where(r > 0, np.sin(r) / np.where(r > 0, r, 1), 1.0)
+    w = np.exp(-0.5 * (r / sg) ** 2) * np.where(r > 0, np.sin(r) / np.where(r > 0, r, 1), 1.0)
     w /= w.sum()
     out = np.empty(idx.size)
     for k, i in enumerate(idx):
         D = offset_directions(eye.directions_E[i:i + 1], off)[0] @ R.T
-        out[k] = luminance_reference(sc, p, D, 0.0) @ w
+        out[k] = luminance_reference(sc, p, D, s) @ w
     return out
 
 
