@@ -195,3 +195,19 @@ def test_cli_design_and_run_step(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["run", "step", "--speed-m-s", "0.9", "--out", str(tmp_path)])
     assert e.value.code == 2
+
+
+@pytest.mark.slow
+@pytest.mark.representative
+def test_cli_run_paper_with_vision(tmp_path):
+    """The paper's experiment with the eye in the loop (shortened): files, report and a sane flight."""
+    from guf.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["run", "paper", "--duration-ms", "2000", "--out", str(tmp_path), "--no-progress"])
+    assert e.value.code == 0
+    for f in ("results.nc", "fig8.png", "fig9.png", "summary.json", "report.md"):
+        assert (tmp_path / f).stat().st_size > 500
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["sensors"] == "vision" and s["full_model"]["max_abs_z_dot_m_s"] < 0.05
+    assert "| visual estimate after 3000 ms |" in (tmp_path / "report.md").read_text()

@@ -239,6 +239,34 @@ def run_step(sensors, speed_m_s, step_at_ms, duration_ms, smoothing_ms, control_
         sys.exit(1)
 
 
+@run_group.command("paper")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("results/paper"), show_default=True)
+@click.option("--speed-m-s", type=float, default=0.25, show_default=True, help="Set point after the step (m/s), 0.1-0.4.")
+@click.option("--duration-ms", type=float, default=5000.0, show_default=True)
+@click.option("--six-dof", is_flag=True, help="Leave out-of-plane motion free (default: held in the x-z plane).")
+@click.option("--sensors", type=click.Choice(["vision", "ideal"]), default="vision", show_default=True)
+@click.option("--vision-hz", type=float, default=200.0, show_default=True, help="Vision update rate (>= 200 Hz).")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, progress):
+    """The paper's closed-loop experiment: vision-guided step in forward speed (Figs. 8-9) and report.md."""
+    from guf.experiments.paper import experiment, run_paper
+
+    if not (0.0 < speed_m_s <= 0.4):
+        raise GufError(f"speed_m_s={speed_m_s:g} is outside the vision experiment's range (0, 0.4]")
+    if not (200.0 <= vision_hz <= 2000.0):
+        raise GufError(f"vision_hz={vision_hz:g} is outside [200, 2000]")
+    if not (1000.0 < duration_ms <= 600000.0):
+        raise GufError(f"duration_ms={duration_ms:g} must exceed the 1000 ms of hover before the step")
+    exp = experiment(speed_m_s=speed_m_s, duration_ms=duration_ms, six_dof=six_dof, sensors=sensors,
+                     vision_dt_ms=1000.0 / vision_hz)
+    res = run_paper(out, exp, progress=progress)
+    a = res["summary"].get("after_3000_ms", {})
+    click.echo(f"{res['summary']['full_model_status']}; after 3000 ms: estimate error {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s, "
+               f"true {a.get('true_error_mean_m_s', float('nan')):+.4f} m/s; wrote {out}/ (report.md)")
+    if res["full"].status != "ok":
+        sys.exit(1)
+
+
 @app.command("design")
 @click.option("--preset", type=click.Choice(["guf", "paper"]), default="guf", show_default=True)
 @click.option("--control-dt-ms", type=float, default=1.0, show_default=True,

@@ -110,15 +110,69 @@ def _pitch(y) -> float:
     return math.atan2(2 * (x * z + w * yq), 1 - 2 * (yq * yq + z * z))
 
 
+class IdealSensors:
+    """True world-frame forward and vertical velocity (the haltere path is separate and always ideal)."""
+
+    name = "ideal"
+
+    def measure(self, t: float, y: np.ndarray) -> tuple[float, float, bool]:
+        return float(y[7]), float(y[9]), False
+
+
+class VisionSensors:
+    """The fly's eye in a scene: render (head level) -> EMDs -> matched filters -> eq. 18 inverses.
+
+    Updated every ``dt_ms`` (the vision step, 200 Hz by default) and held in
+    between; ``measure`` returns (x_hat, z_hat, saturated). Saturated estimates
+    are clipped to the fit's branch and flagged.
+    """
+
+    name = "vision"
+
+    def __init__(self, eye, scene, filters, emd_params=None, dt_ms: float = 5.0, head: str = "level"):
+        from guf.conventions import quat_to_matrix
+        from guf.vision.emd import EMDArray, EMDParams
+        from guf.vision.eye import eye_rotation
+        from guf.vision.render import Renderer
+
+        self.mx, self.mz, self.fit_x, self.fit_z = filters
+        self.renderer = Renderer.of(eye, scene)
+        self.emd = EMDArray(eye.pairs, dt_ms, emd_params or EMDParams())
+        self.dt = float(dt_ms)
+        self.head = head
+        self._q2R = quat_to_matrix
+        self._eye_rot = eye_rotation
+        self.t_next = -math.inf
+        self.last = (0.0, 0.0, False)
+        self.frame = np.empty(eye.n_receptors)
+
+    def measure(self, t: float, y: np.ndarray) -> tuple[float, float, bool]:
+        if t + 1e-9 >= self.t_next:
+            R_WE = self._eye_rot(self._q2R(y[3:7]), self.head)
+            self.renderer.render(y[0:3], R_WE, out=self.frame)
+            eps = self.emd.step(self.frame)
+            xh, sx = self.fit_x.estimate(float(self.mx.output(eps)))
+            zh, sz = self.fit_z.estimate(float(self.mz.output(eps)))
+            self.last = (float(xh), float(zh), bool(sx) or bool(sz))
+            self.t_next = (self.t_next if math.isfinite(self.t_next) else t) + self.dt
+        return self.last
+
+
 def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: float, Ts: float = 1.0,
              state: PlantState | None = None, method: str = "tustin", rate_delay: int = 0, progress=None,
-             theta_hat0: float | None = None) -> LoopResult:
-    """Fly the full flapping model with the nested controller on ideal sensors.
+             theta_hat0: float | None = None, sensors=None, timing: dict | None = None) -> LoopResult:
+    """Fly the full flapping model with the nested controller.
 
-    Every control period the plant runs n = ceil(Ts spb f) steps of Ts / n, so it
-    keeps at least ``plant.steps_per_beat`` steps per wingbeat and meets the
-    controller's clock exactly.
+    ``sensors``: IdealSensors (default) or VisionSensors for the velocity
+    estimates; pitch is always the integrated haltere rate. Every control period
+    the plant runs n = ceil(Ts spb f) steps of Ts / n, so it keeps at least
+    ``plant.steps_per_beat`` steps per wingbeat and meets the controller's clock
+    exactly. ``timing`` (a dict) receives the wall time spent in the plant, the
+    sensors and the controller.
     """
+    import time as _time
+
+    sensors = sensors or IdealSensors()
     if state is None:
         phi0, f0, th0 = design.feedforward(reference(0.0))
         state = initial_state(pitch=th0)
@@ -133,34 +187,50 @@ def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: 
     U = np.zeros((n, 4))
     XD = np.zeros(n)
     SAT = np.zeros(n, dtype=bool)
+    VSAT = np.zeros(n, dtype=bool)
     P = np.zeros((n, 3))
     dtheta = 0.0
     status = 0
     k_done = n
+    clock = {"plant_s": 0.0, "sensors_s": 0.0, "controller_s": 0.0}
+    pc = _time.perf_counter
     for k in range(n):
         y = state.y
         tk = state.t
         x_des = reference(tk)
-        out = ctrl.update(x_des, y[7], y[9], dtheta)
+        c0 = pc()
+        x_hat, z_hat, vsat = sensors.measure(tk, y)
+        c1 = pc()
+        out = ctrl.update(x_des, x_hat, z_hat, dtheta)
+        cmd = WingCommand(frequency=out["f"], mean_stroke=out["phi"])
+        c2 = pc()
         t[k] = tk
         X[k] = (y[7], y[9], _pitch(y), y[11])
-        E[k] = (y[7], y[9], out["theta_hat"])
+        E[k] = (x_hat, z_hat, out["theta_hat"])
         U[k] = (out["phi"], out["f"], out["phi_ff"], out["f_ff"])
         XD[k] = x_des
         SAT[k] = out["saturated"]
+        VSAT[k] = vsat
         P[k] = y[0:3]
-        cmd = WingCommand(frequency=out["f"], mean_stroke=out["phi"])
         m = max(1, math.ceil(Ts * plant.steps_per_beat * cmd.frequency - 1e-9))
         rec, status = plant.step(state, cmd, m, record=True, dt=Ts / m)
         # haltere: the pitch rate integrated over the period (trapezoid over the plant steps)
         q = np.append(rec[:, REC_Y + 11], state.y[11])
         dtheta = float(np.sum(0.5 * (q[1:] + q[:-1])) * (Ts / m))
+        c3 = pc()
+        clock["sensors_s"] += c1 - c0
+        clock["controller_s"] += c2 - c1
+        clock["plant_s"] += c3 - c2
         if progress is not None:
             progress(Ts)
         if status != 0:
             k_done = k + 1
             break
+    if timing is not None:
+        timing.update(clock)
     res = LoopResult(t[:k_done], X[:k_done], E[:k_done], U[:k_done], XD[:k_done], SAT[:k_done], P[:k_done])
+    res.extra["vision_saturated"] = VSAT[:k_done]
+    res.extra["sensors"] = sensors.name
     if status != 0:
         res.status = STATUS[status]
         res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"

@@ -37,9 +37,50 @@ class StepExperiment:
     initial_error_m_s: tuple = (0.02, 0.0, 0.01)  # "a small initial error" (x, y, z velocity)
     lateral_perturbation_rad_ms: float = 0.0  # initial roll rate, 6 DOF only
     preset: str = "guf"  # guf | paper
+    sensors: str = "ideal"  # ideal | vision
+    vision_dt_ms: float = 5.0  # vision step (200 Hz)
+    height_mm: float = 60.0  # start height in the corridor (the vision calibration's)
 
     def reference(self) -> StepReference:
         return StepReference(self.speed_m_s, self.step_at_ms, 0.0, self.smoothing_ms)
+
+
+def vision_sensors(exp: "StepExperiment"):
+    """The eye, the corridor and the calibrated filters (calibrated once, cached in $GUF_CACHE_DIR)."""
+    from guf.averaged import cache_dir
+    from guf.closedloop import VisionSensors
+    from guf.vision import calibrate as cal
+    from guf.vision.eye import Eye
+    from guf.vision.filters import corridor_for_vision
+
+    folder = cache_dir() / f"vision_calibration_v1_h{cal.HEIGHT_MM:g}"
+    if not (folder / "calibration.json").exists():
+        cal.calibrate(folder)
+    return VisionSensors(Eye.icosphere(), corridor_for_vision(), cal.load(folder), dt_ms=exp.vision_dt_ms)
+
+
+def after(res, ref, t0: float, period: float) -> dict:
+    """The issue's checks after t0: raw and wingbeat-averaged (5 beats) errors of estimate and truth."""
+    from guf.closedloop import beat_average
+
+    sel = res.t >= t0
+    if not sel.any():
+        return {"note": f"the run ends before {t0:g} ms"}
+    xa = beat_average(res.t, res.state[:, 0], period)
+    ea = beat_average(res.t, res.estimate[:, 0], period)
+    ok = sel & np.isfinite(xa)
+    return {
+        "estimate_error_max_raw_m_s": float(np.max(np.abs(res.estimate[sel, 0] - ref.after))),
+        "estimate_error_max_averaged_m_s": float(np.max(np.abs(ea[ok] - ref.after))),
+        "estimate_error_mean_m_s": float(np.mean(res.estimate[sel, 0]) - ref.after),
+        "true_error_max_raw_m_s": float(np.max(np.abs(res.state[sel, 0] - ref.after))),
+        "true_error_max_averaged_m_s": float(np.max(np.abs(xa[ok] - ref.after))),
+        "true_error_mean_m_s": float(np.mean(res.state[sel, 0]) - ref.after),
+        "max_abs_z_dot_whole_run_m_s": float(np.max(np.abs(res.state[:, 1]))),
+        "f_range_hz": [float(res.command[:, 1].min() * 1e3), float(res.command[:, 1].max() * 1e3)],
+        "phi_range_deg": [float(np.degrees(res.command[:, 0].min())), float(np.degrees(res.command[:, 0].max()))],
+        "averaging_note": "averaged = moving mean over 5 wingbeats (removes the wingbeat oscillation)",
+    }
 
 
 def get_design(preset: str):
@@ -66,13 +107,17 @@ def run(exp: StepExperiment, progress: bool = True) -> dict:
     lin = run_linear(design, ref, exp.duration_ms, Ts=Ts)
     avg = run_averaged(design, lm, ref, exp.duration_ms, Ts=Ts)
     phi0, f0, th0 = design.feedforward(0.0)
-    st = initial_state(velocity_m_s=exp.initial_error_m_s if exp.six_dof else
+    st = initial_state(position_mm=(0.0, 0.0, exp.height_mm),
+                       velocity_m_s=exp.initial_error_m_s if exp.six_dof else
                        (exp.initial_error_m_s[0], 0.0, exp.initial_error_m_s[2]), pitch=th0,
                        omega_B=(exp.lateral_perturbation_rad_ms if exp.six_dof else 0.0, 0.0, 0.0))
     plant = FlyPlant(longitudinal=not exp.six_dof)
+    sensors = vision_sensors(exp) if exp.sensors == "vision" else None
+    timing = {}
     with tqdm(total=exp.duration_ms, unit="ms", desc="closed loop", delay=1.0, disable=not progress,
               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} ms simulated [{elapsed}<{remaining}]") as bar:
-        full = run_full(design, plant, ref, exp.duration_ms, Ts=Ts, state=st, progress=bar.update)
+        full = run_full(design, plant, ref, exp.duration_ms, Ts=Ts, state=st, progress=bar.update, sensors=sensors,
+                        timing=timing)
     period = 1.0 / f0
     summary = {
         "guf_version": __version__,
@@ -81,7 +126,12 @@ def run(exp: StepExperiment, progress: bool = True) -> dict:
         "stroke_averaged_model": step_summary(avg, ref, period),
         "linear_model": step_summary(lin, ref, period),
         "full_model_status": full.message,
+        "sensors": exp.sensors,
+        "wall_time_s": timing,
     }
+    if exp.sensors == "vision":
+        summary["vision_saturated_fraction"] = float(np.mean(full.extra["vision_saturated"]))
+        summary["after_3000_ms"] = after(full, ref, 3000.0, period)
     return {"design": design, "lm": lm, "linear": lin, "averaged": avg, "full": full, "summary": summary,
             "reference": ref}
 
@@ -120,7 +170,10 @@ def to_dataset(out: dict, exp: StepExperiment) -> xr.Dataset:
         attrs={"guf_version": __version__, "experiment": json.dumps(asdict(exp)),
                "design": json.dumps(out["design"].to_dict(), default=float),
                "summary": json.dumps(out["summary"], default=float), "status": full.message,
-               "sensors": "ideal: true velocities; haltere = true pitch rate, integrated for pitch"},
+               "sensors": (f"{exp.sensors}: " + ("true velocities" if exp.sensors == "ideal" else
+                                                  "eye (642 receptors, head level) in the corridor -> 1920 EMDs -> "
+                                                  "matched filters -> eq. 18") +
+                           "; haltere = true pitch rate, integrated for pitch")},
     )
     return ds
 
@@ -132,12 +185,13 @@ def figures(out: dict, folder: Path) -> None:
     fig, ax = figure(3, 1, width=5.5, height=6.0, sharex=True)
     ax[0, 0].plot(t, full.x_des, "r", label="set point")
     ax[0, 0].plot(t, full.state[:, 0], "b", lw=0.6, label="actual")
-    ax[0, 0].plot(t, full.estimate[:, 0], "g", lw=0.6, alpha=0.7, label="estimate (ideal)")
+    lab = "visual estimate" if full.extra.get("sensors") == "vision" else "estimate (ideal)"
+    ax[0, 0].plot(t, full.estimate[:, 0], "g", lw=0.6, alpha=0.7, label=lab)
     ax[0, 0].set_ylabel("x vel (m/s)")
     ax[0, 0].set_ylim(-0.2, 0.45)
     ax[0, 0].legend(loc="lower right")
     ax[1, 0].plot(t, full.state[:, 1], "b", lw=0.6, label="actual")
-    ax[1, 0].plot(t, full.estimate[:, 1], "g", lw=0.6, alpha=0.7, label="estimate (ideal)")
+    ax[1, 0].plot(t, full.estimate[:, 1], "g", lw=0.6, alpha=0.7, label=lab)
     ax[1, 0].set_ylabel("z vel (m/s)")
     ax[1, 0].set_ylim(-0.1, 0.1)
     ax[2, 0].plot(t, np.degrees(full.state[:, 2]), "b", lw=0.6, label="actual")
