@@ -343,11 +343,6 @@ def paper_preset() -> ControllerDesign:
                             name="paper")
 
 
-def with_plant(design: ControllerDesign, lin: Linearisation) -> ControllerDesign:
-    """The same controller analysed on another linearisation (e.g. the paper's gains on guf's plant)."""
-    return replace(design, lin=Linearisation(lin.trim, lin.A, lin.B, design.lin.d))
-
-
 def discretise(design: ControllerDesign, dt: float, method: str = "tustin"):
     """The controller as a discrete-time state space at step dt (ms): the one place it is discretised."""
     import control as ct

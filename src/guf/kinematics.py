@@ -235,24 +235,6 @@ def series3(coef, p):
 
 
 @njit(cache=True)
-def fourier_eval(c, p):
-    """Value, d/dp and d2/dp2 of one Fourier series (15 coefficients) at phase p (cycles)."""
-    x = c[0]
-    dx = 0.0
-    ddx = 0.0
-    for k in range(1, N_HARMONICS + 1):
-        w = 2.0 * math.pi * k
-        ck = math.cos(w * p)
-        sk = math.sin(w * p)
-        a = c[k]
-        b = c[N_HARMONICS + k]
-        x += a * ck + b * sk
-        dx += w * (-a * sk + b * ck)
-        ddx += -w * w * (a * ck + b * sk)
-    return x, dx, ddx
-
-
-@njit(cache=True)
 def ramp(t, tau):
     """Start-up ramp s(t) = 1 - exp(-(t/tau)^2) and its first two derivatives; s = 1 if tau <= 0."""
     if tau <= 0.0:

@@ -29,7 +29,7 @@ from scipy.optimize import curve_fit
 
 from guf.errors import GufError
 from guf.vision.emd import EMDArray, EMDParams
-from guf.vision.eye import Eye, eye_rotation
+from guf.vision.eye import Eye
 from guf.vision.render import Renderer
 from guf.vision.scene import Scene
 
@@ -248,8 +248,3 @@ def corridor_for_vision(width_mm: float = 100.0, floor_wavelength_mm: float = 10
     from guf.vision.scene import corridor
 
     return corridor(width_mm=width_mm, floor_wavelength_mm=floor_wavelength_mm, wall_wavelength_mm=wall_wavelength_mm)
-
-
-def head_level_attitude() -> np.ndarray:
-    """R_WE of a head held level (the paper's assumption), whatever the body pitch."""
-    return eye_rotation(np.eye(3), "level")
