@@ -211,3 +211,17 @@ def test_cli_run_paper_with_vision(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["sensors"] == "vision" and s["full_model"]["max_abs_z_dot_m_s"] < 0.05
     assert "| visual estimate after 3000 ms |" in (tmp_path / "report.md").read_text()
+
+
+def test_compiled_loop_equals_the_readable_loop(guf):
+    """guf.loopkernel.control_periods is the same loop as closedloop.run_full, step for step."""
+    from guf.closedloop import run_full_compiled
+
+    phi0, f0, th0 = guf.feedforward(0.0)
+    ref = StepReference(0.25, 50.0, 0.0, 300.0)
+    mk = lambda: initial_state(position_mm=(0, 0, 60.0), pitch=th0, velocity_m_s=(0.02, 0, 0.01))  # noqa: E731
+    plant = FlyPlant(longitudinal=True)
+    a = run_full(guf, plant, ref, 150.0, state=mk())
+    b = run_full_compiled(guf, plant, ref, 150.0, state=mk())
+    for name in ("state", "estimate", "command", "x_des", "position"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-11)

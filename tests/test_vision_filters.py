@@ -91,6 +91,11 @@ def test_fit_inverse_round_trip_and_odd_fits():
     est, sat = fit.estimate(f)
     np.testing.assert_allclose(est, v, atol=1e-6)
     assert not sat.any()
+    fast = fit.estimator()  # the closed loop's scalar version agrees
+    for fi, ei in zip(f, est):
+        e2, s2 = fast(float(fi))
+        assert e2 == pytest.approx(ei, abs=1e-12) and not s2
+    assert fast(2 * fit.f_max)[1] and fast(-0.5)[1]  # beyond the branch, and backwards: flagged
     vz = np.linspace(-0.1, 0.1, 9)
     fz = np.sign(vz) * g(np.abs(vz), 1.0, 12.0)
     fitz = fit_response(vz, fz, odd=True, min_slope=0.0)

@@ -246,8 +246,10 @@ def run_step(sensors, speed_m_s, step_at_ms, duration_ms, smoothing_ms, control_
 @click.option("--six-dof", is_flag=True, help="Leave out-of-plane motion free (default: held in the x-z plane).")
 @click.option("--sensors", type=click.Choice(["vision", "ideal"]), default="vision", show_default=True)
 @click.option("--vision-hz", type=float, default=200.0, show_default=True, help="Vision update rate (>= 200 Hz).")
+@click.option("--forward-lowpass-ms", type=float, default=200.0, show_default=True,
+              help="First-order lag on the visual forward-speed estimate (0 = none).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
-def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, progress):
+def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, forward_lowpass_ms, progress):
     """The paper's closed-loop experiment: vision-guided step in forward speed (Figs. 8-9) and report.md."""
     from guf.experiments.paper import experiment, run_paper
 
@@ -257,8 +259,10 @@ def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, prog
         raise GufError(f"vision_hz={vision_hz:g} is outside [200, 2000]")
     if not (1000.0 < duration_ms <= 600000.0):
         raise GufError(f"duration_ms={duration_ms:g} must exceed the 1000 ms of hover before the step")
+    if not (0.0 <= forward_lowpass_ms <= 2000.0):
+        raise GufError(f"forward_lowpass_ms={forward_lowpass_ms:g} is outside [0, 2000]")
     exp = experiment(speed_m_s=speed_m_s, duration_ms=duration_ms, six_dof=six_dof, sensors=sensors,
-                     vision_dt_ms=1000.0 / vision_hz)
+                     vision_dt_ms=1000.0 / vision_hz, forward_lowpass_ms=forward_lowpass_ms)
     res = run_paper(out, exp, progress=progress)
     a = res["summary"].get("after_3000_ms", {})
     click.echo(f"{res['summary']['full_model_status']}; after 3000 ms: estimate error {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s, "

@@ -14,6 +14,7 @@ Commands are clipped to the actuation limits (the saturation is recorded).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,13 +130,18 @@ class VisionSensors:
 
     name = "vision"
 
-    def __init__(self, eye, scene, filters, emd_params=None, dt_ms: float = 5.0, head: str = "level"):
+    def __init__(self, eye, scene, filters, emd_params=None, dt_ms: float = 5.0, head: str = "level",
+                 forward_lowpass_ms: float = 200.0):
         from guf.conventions import quat_to_matrix
         from guf.vision.emd import EMDArray, EMDParams
         from guf.vision.eye import eye_rotation
         from guf.vision.render import Renderer
 
         self.mx, self.mz, self.fit_x, self.fit_z = filters
+        self._est_x = self.fit_x.estimator()
+        self._est_z = self.fit_z.estimator()
+        self._mx = np.ascontiguousarray(self.mx.m)
+        self._mz = np.ascontiguousarray(self.mz.m)
         self.renderer = Renderer.of(eye, scene)
         self.emd = EMDArray(eye.pairs, dt_ms, emd_params or EMDParams())
         self.dt = float(dt_ms)
@@ -145,15 +151,29 @@ class VisionSensors:
         self.t_next = -math.inf
         self.last = (0.0, 0.0, False)
         self.frame = np.empty(eye.n_receptors)
+        self.clock = {"eye_s": 0.0, "emd_s": 0.0, "filters_s": 0.0}
+        # first-order low-pass of the forward estimate (exact at the vision step; 0 = none): the texture
+        # sweeping past modulates the EMDs at v / lambda (2.5 Hz at 0.25 m/s on the 100 mm floor grating)
+        self.lp_gain = 1.0 - math.exp(-self.dt / forward_lowpass_ms) if forward_lowpass_ms > 0 else 1.0
+        self.x_filt = None
 
     def measure(self, t: float, y: np.ndarray) -> tuple[float, float, bool]:
         if t + 1e-9 >= self.t_next:
+            pc = time.perf_counter
+            c0 = pc()
             R_WE = self._eye_rot(self._q2R(y[3:7]), self.head)
             self.renderer.render(y[0:3], R_WE, out=self.frame)
+            c1 = pc()
             eps = self.emd.step(self.frame)
-            xh, sx = self.fit_x.estimate(float(self.mx.output(eps)))
-            zh, sz = self.fit_z.estimate(float(self.mz.output(eps)))
-            self.last = (float(xh), float(zh), bool(sx) or bool(sz))
+            c2 = pc()
+            xh, sx = self._est_x(float(self._mx @ eps))
+            zh, sz = self._est_z(float(self._mz @ eps))
+            self.x_filt = xh if self.x_filt is None else self.x_filt + self.lp_gain * (xh - self.x_filt)
+            self.last = (self.x_filt, zh, sx or sz)
+            c3 = pc()
+            self.clock["eye_s"] += c1 - c0
+            self.clock["emd_s"] += c2 - c1
+            self.clock["filters_s"] += c3 - c2
             self.t_next = (self.t_next if math.isfinite(self.t_next) else t) + self.dt
         return self.last
 
@@ -230,6 +250,81 @@ def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: 
         timing.update(clock)
     res = LoopResult(t[:k_done], X[:k_done], E[:k_done], U[:k_done], XD[:k_done], SAT[:k_done], P[:k_done])
     res.extra["vision_saturated"] = VSAT[:k_done]
+    res.extra["sensors"] = sensors.name
+    if status != 0:
+        res.status = STATUS[status]
+        res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"
+    return res
+
+
+def run_full_compiled(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: float, Ts: float = 1.0,
+                      state: PlantState | None = None, method: str = "tustin", progress=None,
+                      theta_hat0: float | None = None, sensors=None, timing: dict | None = None) -> LoopResult:
+    """:func:`run_full` with each stretch between sensor updates in one compiled call (guf.loopkernel).
+
+    The same loop, step for step (tests hold the two equal to round-off): ideal
+    sensors read the true state every control period; vision sensors are
+    updated by Python every vision step and held in between.
+    """
+    import time as _time
+
+    from guf.loopkernel import LOG_SIZE, control_periods, record_buffer
+    from guf.plant import METHODS
+
+    sensors = sensors or IdealSensors()
+    if state is None:
+        phi0, f0, th0 = design.feedforward(reference(0.0))
+        state = initial_state(pitch=th0)
+    plant.check_state(state)
+    sysd = discretise(design, Ts, method)
+    Ad, Bd, Cd, Dd = (np.ascontiguousarray(np.asarray(m, dtype=float)) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
+    xc = np.zeros(Ad.shape[0])
+    theta_hat = _pitch(state.y) if theta_hat0 is None else float(theta_hat0)
+    lim = np.array([F_LIM[0], F_LIM[1], PHI_LIM[0], PHI_LIM[1]])
+    fits = [np.ascontiguousarray(np.asarray(c, dtype=float)) for c in (design.phi_fit, design.f_fit, design.theta_fit)]
+    n = int(round(duration_ms / Ts))
+    ideal = isinstance(sensors, IdealSensors)
+    chunk = n if ideal else max(1, int(round(getattr(sensors, "dt", Ts) / Ts)))
+    if ideal and progress is not None:
+        chunk = max(1, int(round(50.0 / Ts)))
+    log = np.zeros((n, LOG_SIZE))
+    VSAT = np.zeros(n, dtype=bool)
+    rec = record_buffer(Ts, plant.steps_per_beat, F_LIM[1])
+    dtheta = 0.0
+    k = 0
+    status = 0
+    clock = {"plant_and_controller_s": 0.0, "sensors_s": 0.0}
+    pc = _time.perf_counter
+    while k < n and status == 0:
+        m = min(chunk, n - k)
+        c0 = pc()
+        xh, zh, vs = (0.0, 0.0, False) if ideal else sensors.measure(state.t, state.y)
+        c1 = pc()
+        # the set point at the start of each period of this stretch
+        tk = state.t + Ts * np.arange(m)
+        xd = np.array([reference(float(ti)) for ti in tk])
+        t_new, ph, theta_hat, dtheta, done, status = control_periods(
+            state.y, state.t, state.phase, m, float(Ts), int(plant.steps_per_beat), METHODS[plant.method],
+            plant._prm, plant._wind, plant.longitudinal, Ad, Bd, Cd, Dd, xc, theta_hat, fits[0], fits[1], fits[2],
+            lim, xd, ideal, float(xh), float(zh), dtheta, log[k:k + m], rec)
+        state.t, state.phase = t_new, ph
+        VSAT[k:k + done] = vs
+        c2 = pc()
+        clock["sensors_s"] += c1 - c0
+        clock["plant_and_controller_s"] += c2 - c1
+        k += done
+        if progress is not None:
+            progress(done * Ts)
+    if timing is not None:
+        timing.update(clock)
+        if hasattr(sensors, "clock"):
+            timing.update(sensors.clock)
+    L = log[:k]
+    y = L[:, 1:14]
+    pitch = np.array([_pitch(r) for r in y])
+    res = LoopResult(L[:, 0], np.column_stack([y[:, 7], y[:, 9], pitch, y[:, 11]]), L[:, 14:17], L[:, 17:21],
+                     L[:, 22], L[:, 21] > 0.5, y[:, 0:3])
+    res.extra["vision_saturated"] = VSAT[:k]
     res.extra["sensors"] = sensors.name
     if status != 0:
         res.status = STATUS[status]

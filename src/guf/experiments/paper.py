@@ -22,7 +22,7 @@ def report(summary: dict) -> str:
     f = summary["full_model"]
     w = summary.get("wall_time_s", {})
     e = summary["experiment"]
-    tot = sum(w.values()) if w else float("nan")
+    tot = (w.get("plant_and_controller_s", 0.0) + w.get("sensors_s", 0.0)) if w else float("nan")
     rows = [
         ("visual estimate after 3000 ms", "converges to the set point", f"mean {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s; "
          f"max |error| {a.get('estimate_error_max_averaged_m_s', float('nan')):.4f} (5-beat mean) / {a.get('estimate_error_max_raw_m_s', float('nan')):.4f} m/s (raw)", "≤ 0.02 m/s"),
@@ -38,7 +38,7 @@ def report(summary: dict) -> str:
          f"Step 0 → {e['speed_m_s']} m/s at {e['step_at_ms']:.0f} ms (shaped by a {e['smoothing_ms']:.0f} ms lag, "
          f"docs/controller.md), {e['duration_ms']:.0f} ms, sensors: {summary['sensors']}, "
          f"{'6 DOF' if e['six_dof'] else 'held in the x-z plane'}, controller '{e['preset']}' at {e['control_dt_ms']:g} ms, "
-         f"vision at {1000 / e['vision_dt_ms']:.0f} Hz.", "",
+         f"vision at {1000 / e['vision_dt_ms']:.0f} Hz, forward estimate through a {e.get('forward_lowpass_ms', 0):.0f} ms first-order lag.", "",
          "| quantity | paper | guf | required (issue 8) |", "|---|---|---|---|"]
     L += [f"| {a_} | {b} | {c} | {d} |" for a_, b, c, d in rows]
     L += ["", f"Full model: {summary['full_model_status']}. Vision estimates saturated (flagged, clipped) in "

@@ -18,7 +18,7 @@ import xarray as xr
 from tqdm.auto import tqdm
 
 from guf._version import __version__
-from guf.closedloop import LoopResult, StepReference, run_averaged, run_full, run_linear, step_summary
+from guf.closedloop import LoopResult, StepReference, run_averaged, run_full_compiled, run_linear, step_summary
 from guf.io import atomic_write_json, atomic_write_netcdf
 from guf.plant import FlyPlant, initial_state
 from guf.plots import figure, save
@@ -39,6 +39,7 @@ class StepExperiment:
     preset: str = "guf"  # guf | paper
     sensors: str = "ideal"  # ideal | vision
     vision_dt_ms: float = 5.0  # vision step (200 Hz)
+    forward_lowpass_ms: float = 200.0  # first-order lag on the visual forward estimate (0 = none)
     height_mm: float = 60.0  # start height in the corridor (the vision calibration's)
 
     def reference(self) -> StepReference:
@@ -53,10 +54,25 @@ def vision_sensors(exp: "StepExperiment"):
     from guf.vision.eye import Eye
     from guf.vision.filters import corridor_for_vision
 
+    import json
+
+    from guf.errors import EnvelopeError
+    from guf.vision.filters import fit_response
+
     folder = cache_dir() / f"vision_calibration_v1_h{cal.HEIGHT_MM:g}"
     if not (folder / "calibration.json").exists():
         cal.calibrate(folder)
-    return VisionSensors(Eye.icosphere(), corridor_for_vision(), cal.load(folder), dt_ms=exp.vision_dt_ms)
+    mx, mz, fit_x, fit_z = cal.load(folder)
+    sweep = json.loads((folder / "calibration.json").read_text())["forward_sweep"]
+    if exp.speed_m_s > fit_x.v_max:
+        raise EnvelopeError(f"speed_m_s={exp.speed_m_s:g} is beyond the visual estimate's monotonic range in this "
+                            f"corridor ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate could not "
+                            "tell faster from slower")
+    # eq. 18 refitted about the experiment's own set point (the paper fits about its operating point)
+    fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
+                         operating_point=exp.speed_m_s)
+    return VisionSensors(Eye.icosphere(), corridor_for_vision(), (mx, mz, fit_x, fit_z), dt_ms=exp.vision_dt_ms,
+                         forward_lowpass_ms=exp.forward_lowpass_ms)
 
 
 def after(res, ref, t0: float, period: float) -> dict:
@@ -116,8 +132,8 @@ def run(exp: StepExperiment, progress: bool = True) -> dict:
     timing = {}
     with tqdm(total=exp.duration_ms, unit="ms", desc="closed loop", delay=1.0, disable=not progress,
               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} ms simulated [{elapsed}<{remaining}]") as bar:
-        full = run_full(design, plant, ref, exp.duration_ms, Ts=Ts, state=st, progress=bar.update, sensors=sensors,
-                        timing=timing)
+        full = run_full_compiled(design, plant, ref, exp.duration_ms, Ts=Ts, state=st, progress=bar.update,
+                                 sensors=sensors, timing=timing)
     period = 1.0 / f0
     summary = {
         "guf_version": __version__,

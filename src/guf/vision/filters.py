@@ -143,6 +143,21 @@ class VelocityFit:
         gm = float(g(self.v_max, self.a, self.b))
         return gm if self.f_top is None else max(gm, self.f_top)
 
+    def estimator(self):
+        """A fast scalar version of :meth:`estimate` (for the closed loop): f -> (v_hat, saturated)."""
+        a, b, fm, odd = self.a, self.b, self.f_max, self.odd
+        tol = -1e-3 * fm
+
+        def est(f: float):
+            s = (1.0 if f >= 0 else -1.0) if odd else 1.0
+            fa = abs(f) if odd else f
+            sat = fa > fm or ((not odd) and f < tol)
+            fc = min(max(fa, 0.0), fm)
+            x = min(max(1.0 - fc / a, -1.0), 1.0)
+            return s * math.acos(x) / b, sat
+
+        return est
+
     def estimate(self, f, strict: bool = False):
         """(v_hat, saturated): the inverse of g, with saturation flagged (v_hat clipped to +-v_max there)."""
         f = np.asarray(f, dtype=float)
