@@ -25,9 +25,9 @@ def report(summary: dict) -> str:
     tot = (w.get("plant_and_controller_s", 0.0) + w.get("sensors_s", 0.0)) if w else float("nan")
     rows = [
         ("visual estimate after 3000 ms", "converges to the set point", f"mean {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s; "
-         f"max |error| {a.get('estimate_error_max_averaged_m_s', float('nan')):.4f} (5-beat mean) / {a.get('estimate_error_max_raw_m_s', float('nan')):.4f} m/s (raw)", "≤ 0.02 m/s"),
+         f"max abs error {a.get('estimate_error_max_averaged_m_s', float('nan')):.4f} (5-beat mean) / {a.get('estimate_error_max_raw_m_s', float('nan')):.4f} m/s (raw)", "≤ 0.02 m/s"),
         ("true speed after 3000 ms", "slightly offset from the set point", f"mean {a.get('true_error_mean_m_s', float('nan')):+.4f} m/s; "
-         f"max |error| {a.get('true_error_max_averaged_m_s', float('nan')):.4f} (5-beat mean) / {a.get('true_error_max_raw_m_s', float('nan')):.4f} m/s (raw)", "≤ 0.05 m/s"),
+         f"max abs error {a.get('true_error_max_averaged_m_s', float('nan')):.4f} (5-beat mean) / {a.get('true_error_max_raw_m_s', float('nan')):.4f} m/s (raw)", "≤ 0.05 m/s"),
         ("vertical speed, whole run", "kept very small", f"max |ż| {f['max_abs_z_dot_m_s']:.4f} m/s", "≤ 0.05 m/s"),
         ("pitch", "feedforward θ* 2.2° → 12.4° (eq. 16); Fig. 8 axis ±20°", f"{f['theta_range_deg'][0]:.1f} to {f['theta_range_deg'][1]:.1f}°", ""),
         ("wingbeat frequency", "feedforward f* 220.9 → 216.2 Hz (eq. 15); Fig. 9 axis 150-250 Hz", f"{f['f_range_hz'][0]:.0f} to {f['f_range_hz'][1]:.0f} Hz", "150-260 Hz"),
