@@ -55,13 +55,17 @@ SIGN_ENTRIES = [("A", i, j) for i in range(4) for j in range(4) if abs(PAPER["A"
                [("B", i, j) for i in range(4) for j in range(2) if abs(PAPER["B"][i, j]) >= 0.002]
 
 
-@pytest.mark.parametrize("mat, i, j", SIGN_ENTRIES, ids=[f"{m}{i}{j}" for m, i, j in SIGN_ENTRIES])
+_B00_DIFFERS = pytest.mark.xfail(strict=True, reason="known difference: guf's dx_ddot/dphi is -0.0002 "
+                                 "(paper +0.0034); see docs/linearisation.md")
+
+
+@pytest.mark.parametrize("mat, i, j", [pytest.param(*e, id=f"{e[0]}{e[1]}{e[2]}",
+                                                    marks=_B00_DIFFERS if e == ("B", 0, 0) else ())
+                                       for e in SIGN_ENTRIES])
 def test_signs_of_paper_entries(lin, mat, i, j):
-    """Every entry with |paper| >= 0.002 has the paper's sign. B[0,0] does not (docs/linearisation.md §3)."""
-    ours = getattr(lin, mat)[i, j]
-    if (mat, i, j) == ("B", 0, 0):
-        pytest.xfail("known difference: guf's dx_ddot/dphi is -0.0002 (paper +0.0034); see docs/linearisation.md")
-    assert np.sign(ours) == np.sign(PAPER[mat][i, j])
+    """Every entry with |paper| >= 0.002 has the paper's sign. B[0,0] does not (docs/linearisation.md §3):
+    its case runs the same assertion as a strict xfail, so it fails loudly if the sign ever comes right."""
+    assert np.sign(getattr(lin, mat)[i, j]) == np.sign(PAPER[mat][i, j])
 
 
 def test_trim_exists_to_half_a_metre_per_second_and_pitch_grows(lm):

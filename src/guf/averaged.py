@@ -92,7 +92,6 @@ def _average_many(model: FlyModel, pts: np.ndarray, n_phase: int) -> np.ndarray:
     pts columns: v_xb, v_zb, f, phi[, q]. Returns (n, 7): Fx, Fz, My, cgx_L, cgz_L, cgx_R, cgz_R.
     """
     a = model.arrays
-    cg_left = np.array(model.morphology.wing.cg_W)
     F = np.zeros((2, 3))
     M = np.zeros((2, 3))
     cg = np.zeros((2, 3))
@@ -102,7 +101,7 @@ def _average_many(model: FlyModel, pts: np.ndarray, n_phase: int) -> np.ndarray:
         cmd[0] = p[2]
         cmd[1] = p[3]
         om = np.array([0.0, p[4] if p.size > 4 else 0.0, 0.0])
-        _averaged(model.coefficients, cmd, model.kinematics.stroke_plane_tilt, n_phase, a.hinge, cg_left,
+        _averaged(model.coefficients, cmd, model.kinematics.stroke_plane_tilt, n_phase, a.hinge, model.cg_w,
                   np.array([p[0], 0.0, p[1]]), om, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot, a.added_mass,
                   a.axis_frac, F, M, cg)
         out[i] = (F[0, 0] + F[1, 0], F[0, 2] + F[1, 2], M[0, 1] + M[1, 1], cg[0, 0], cg[0, 2], cg[1, 0], cg[1, 2])

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from guf.design import ControllerDesign, discretise
+from guf.conventions import pitch_from_quat
 from guf.errors import GufError
 from guf.kinematics import COMMAND_LIMITS, WingCommand
 from guf.plant import REC_T, REC_Y, STATUS, FlyPlant, PlantState, initial_state
@@ -106,9 +107,17 @@ class LoopResult:
 
 
 def _pitch(y) -> float:
-    # pitch of a body attitude (positive nose down): atan2(R02, R00) for q = (w, x, y, z)
-    w, x, yq, z = y[3], y[4], y[5], y[6]
-    return math.atan2(2 * (x * z + w * yq), 1 - 2 * (yq * yq + z * z))
+    """Pitch (positive nose down) of the body state y (13,)."""
+    return pitch_from_quat(y[3:7])
+
+
+def _start(design: ControllerDesign, plant: FlyPlant, reference, state: PlantState | None) -> PlantState:
+    """The initial plant state (the feedforward trim pitch of the first set point unless given), checked."""
+    if state is None:
+        phi0, f0, th0 = design.feedforward(reference(0.0))
+        state = initial_state(pitch=th0)
+    plant.check_state(state)
+    return state
 
 
 class IdealSensors:
@@ -193,10 +202,7 @@ def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: 
     import time as _time
 
     sensors = sensors or IdealSensors()
-    if state is None:
-        phi0, f0, th0 = design.feedforward(reference(0.0))
-        state = initial_state(pitch=th0)
-    plant.check_state(state)
+    state = _start(design, plant, reference, state)
     th_true0 = _pitch(state.y)
     ctrl = NestedController(design, Ts, method, theta_hat0=th_true0 if theta_hat0 is None else theta_hat0,
                             rate_delay=rate_delay)
@@ -272,10 +278,7 @@ def run_full_compiled(design: ControllerDesign, plant: FlyPlant, reference, dura
     from guf.plant import METHODS
 
     sensors = sensors or IdealSensors()
-    if state is None:
-        phi0, f0, th0 = design.feedforward(reference(0.0))
-        state = initial_state(pitch=th0)
-    plant.check_state(state)
+    state = _start(design, plant, reference, state)
     sysd = discretise(design, Ts, method)
     Ad, Bd, Cd, Dd = (np.ascontiguousarray(np.asarray(m, dtype=float)) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
     xc = np.zeros(Ad.shape[0])

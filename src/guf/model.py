@@ -20,6 +20,7 @@ from numba import njit
 from guf.aero import (Aero, AeroArrays, Strips, body_wrench, body_wrench_reference, wing_strip_forces,
                       wing_strip_forces_reference, wing_wrench)
 from guf.conventions import G_MM_MS2, quat_to_matrix, rot_y
+from guf.dynamics import wing_cgs
 from guf.kinematics import Kinematics, WingCommand, wing_poses, wing_poses_reference
 from guf.morphology import Morphology, as_dict
 
@@ -40,6 +41,13 @@ class FlyModel:
     def coefficients(self) -> np.ndarray:
         return self.kinematics.coefficients
 
+    @cached_property
+    def cg_w(self) -> np.ndarray:
+        """(2,3) each wing's CG from its hinge in its own wing frame (right = mirrored), mm."""
+        from guf.dynamics import MassArrays
+
+        return MassArrays.of(self.morphology).cg_w
+
     @property
     def weight(self) -> float:
         return self.morphology.weight
@@ -58,14 +66,16 @@ class FlyModel:
 # compiled wingbeat average at a fixed body state
 # ---------------------------------------------------------------------------
 @njit(cache=True)
-def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_left, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
+def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_w, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
               axis_frac, F_out, M_out, cg_out):
+    """Wingbeat means of the per-wing force, moment and CG; cg_w (2,3) each wing's CG in its own frame."""
     R = np.zeros((2, 3, 3))
     w = np.zeros((2, 3))
     dw = np.zeros((2, 3))
     ang = np.zeros((2, 10))
     F = np.zeros((2, 3))
     M = np.zeros((2, 3))
+    cgs = np.zeros((2, 3))
     for k in range(3):
         for s in range(2):
             F_out[s, k] = 0.0
@@ -75,12 +85,12 @@ def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_left, v_B, om_B, r, c, dr, rh
         p = i / n_phase
         wing_poses(coef, p, 0.0, 0.0, cmd, tilt0, R, w, dw, ang)
         wing_wrench(R, w, dw, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M)
+        wing_cgs(R, cg_w, hinge, cgs)
         for s in range(2):
-            ys = 1.0 if s == 0 else -1.0
             for k in range(3):
                 F_out[s, k] += F[s, k]
                 M_out[s, k] += M[s, k]
-                cg_out[s, k] += hinge[s, k] + R[s, k, 0] * cg_left[0] + R[s, k, 1] * cg_left[1] * ys + R[s, k, 2] * cg_left[2]
+                cg_out[s, k] += cgs[s, k]
     for s in range(2):
         for k in range(3):
             F_out[s, k] /= n_phase
@@ -187,7 +197,7 @@ def averaged_wrench(model: FlyModel, command: WingCommand, v_W=(0.0, 0.0, 0.0), 
     M = np.zeros((2, 3))
     cg = np.zeros((2, 3))
     _averaged(model.coefficients, command.as_array(), model.kinematics.stroke_plane_tilt, int(n_phase), a.hinge,
-              np.array(model.morphology.wing.cg_W), v_B, om_B, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot,
+              model.cg_w, v_B, om_B, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot,
               a.added_mass, a.axis_frac, F, M, cg)
     Fb = np.zeros(3)
     Mb = np.zeros(3)
