@@ -111,6 +111,16 @@ def _pitch(y) -> float:
     return pitch_from_quat(y[3:7])
 
 
+def _finish(res: "LoopResult", vsat, sensors, status: int, state: PlantState) -> "LoopResult":
+    """Attach the sensor record and, for a run that stopped early, when and why."""
+    res.extra["vision_saturated"] = vsat
+    res.extra["sensors"] = sensors.name
+    if status != 0:
+        res.status = STATUS[status]
+        res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"
+    return res
+
+
 def _start(design: ControllerDesign, plant: FlyPlant, reference, state: PlantState | None) -> PlantState:
     """The initial plant state (the feedforward trim pitch of the first set point unless given), checked."""
     if state is None:
@@ -255,12 +265,7 @@ def run_full(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: 
     if timing is not None:
         timing.update(clock)
     res = LoopResult(t[:k_done], X[:k_done], E[:k_done], U[:k_done], XD[:k_done], SAT[:k_done], P[:k_done])
-    res.extra["vision_saturated"] = VSAT[:k_done]
-    res.extra["sensors"] = sensors.name
-    if status != 0:
-        res.status = STATUS[status]
-        res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"
-    return res
+    return _finish(res, VSAT[:k_done], sensors, status, state)
 
 
 def run_full_compiled(design: ControllerDesign, plant: FlyPlant, reference, duration_ms: float, Ts: float = 1.0,
@@ -327,12 +332,7 @@ def run_full_compiled(design: ControllerDesign, plant: FlyPlant, reference, dura
     pitch = np.array([_pitch(r) for r in y])
     res = LoopResult(L[:, 0], np.column_stack([y[:, 7], y[:, 9], pitch, y[:, 11]]), L[:, 14:17], L[:, 17:21],
                      L[:, 22], L[:, 21] > 0.5, y[:, 0:3])
-    res.extra["vision_saturated"] = VSAT[:k]
-    res.extra["sensors"] = sensors.name
-    if status != 0:
-        res.status = STATUS[status]
-        res.message = f"diverged at t = {state.t:.3f} ms: {STATUS[status]}"
-    return res
+    return _finish(res, VSAT[:k], sensors, status, state)
 
 
 def run_model(design: ControllerDesign, f, reference, duration_ms: float, Ts: float = 1.0, x0=None,
