@@ -41,8 +41,20 @@ def atomic_write_json(path, obj) -> Path:
 
 
 def atomic_write_netcdf(path, ds) -> Path:
-    """Write an xarray Dataset to netCDF4 atomically."""
-    return _atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+    """Write an xarray Dataset (in memory) to netCDF4 atomically.
+
+    The write runs on dask's synchronous scheduler: on a Dask worker xarray would otherwise guard the
+    HDF5 library with a cluster-wide lock, a round trip to the scheduler per variable (0.3 s a file)."""
+    try:
+        import dask
+    except ImportError:  # pragma: no cover - dask is a dependency
+        return _atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+
+    def w(tmp):
+        with dask.config.set(scheduler="synchronous"):
+            ds.to_netcdf(tmp, engine="netcdf4")
+
+    return _atomic(path, w)
 
 
 def atomic_savefig(path, fig, **kw) -> Path:

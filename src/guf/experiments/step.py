@@ -48,22 +48,15 @@ class StepExperiment:
 
 def vision_sensors(exp: "StepExperiment"):
     """The eye, the corridor and the calibrated filters (calibrated once, cached in $GUF_CACHE_DIR)."""
-    from guf.averaged import cache_dir
     from guf.closedloop import VisionSensors
     from guf.vision import calibrate as cal
     from guf.vision.eye import Eye
     from guf.vision.filters import corridor_for_vision
 
-    import json
-
     from guf.errors import EnvelopeError
     from guf.vision.filters import fit_response
 
-    folder = cache_dir() / f"vision_calibration_v1_h{cal.HEIGHT_MM:g}"
-    if not (folder / "calibration.json").exists():
-        cal.calibrate(folder)
-    mx, mz, fit_x, fit_z = cal.load(folder)
-    sweep = json.loads((folder / "calibration.json").read_text())["forward_sweep"]
+    mx, mz, fit_x, fit_z, sweep = cal.cached(Eye.icosphere(), corridor_for_vision())
     if exp.speed_m_s > fit_x.v_max:
         raise EnvelopeError(f"speed_m_s={exp.speed_m_s:g} is beyond the visual estimate's monotonic range in this "
                             f"corridor ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate could not "

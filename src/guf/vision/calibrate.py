@@ -53,14 +53,16 @@ def pair_response(wavelength, spacing, speed, h=1.0, c=0.4, tau=35.0, blur=0.0, 
     return float(np.trapezoid(np.array(acc), dx=h) / (n_avg * h))
 
 
-def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), average_ms: float = 600.0) -> dict:
+def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), average_ms: float = 600.0,
+              scene=None, figures: bool = True) -> dict:
+    """Calibrate in ``scene`` (default: the closed loop's corridor, :func:`corridor_for_vision`)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     eye = eye or Eye.icosphere()
     mx, mz = paper_filters(eye, height_mm=HEIGHT_MM, emd=emd)
     mx.save(out / "m_x.npz")
     mz.save(out / "m_z.npz")
-    sc = corridor_for_vision()
+    sc = scene if scene is not None else corridor_for_vision()
     ren = Renderer.of(eye, sc)
     vx = np.linspace(0.0, 0.5, 21)
     runs = [record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
@@ -105,12 +107,60 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
         "paper_estimator_max_error_on_branch_m_s": float(np.max(np.abs(est_x[sel] - vx[sel]))),
         "vertical_change_with_forward_speed_m_s": float(np.max(np.abs(est_z[0.25] - est_z[0.0]))),
     }
-    atomic_write_json(out / "calibration.json", res)
     np.save(out / "w_linear_x.npy", w_x)
-    _fig5(out / "fig5.png", eye)
-    _fig6(out / "fig6.png", eye, mx)
-    _fig7(out / "fig7.png", vx, est_x, sat_x, lin_x, vz, est_z)
+    if figures:
+        _fig5(out / "fig5.png", eye)
+        _fig6(out / "fig6.png", eye, mx)
+        _fig7(out / "fig7.png", vx, est_x, sat_x, lin_x, vz, est_z)
+    atomic_write_json(out / "calibration.json", res)  # last: its presence marks a complete calibration
     return res
+
+
+def calibration_key(eye: Eye, scene, emd: EMDParams) -> str:
+    """Identity of a calibration: a hash of the eye (directions, pairs, acceptance), the scene's arrays,
+    the EMD parameters, the height and the renderer's method tag."""
+    import hashlib
+
+    from guf.vision import render
+
+    h = hashlib.sha256()
+    for a in (eye.directions_E, eye.pairs):
+        h.update(np.ascontiguousarray(a).tobytes())
+    a = scene.arrays()
+    for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
+        h.update(np.ascontiguousarray(x).tobytes())
+    h.update(json.dumps([eye.acceptance_deg, float(a.background), asdict(emd), HEIGHT_MM,
+                         getattr(render, "METHOD_TAG", "rings-v1")], default=str).encode())
+    return h.hexdigest()[:16]
+
+
+def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams()):
+    """The calibration of (eye, scene, EMDs), computed once and kept in $GUF_CACHE_DIR:
+    (m_x, m_z, fit_x, fit_z, forward sweep dict)."""
+    from guf.averaged import cache_dir
+
+    eye = eye or Eye.icosphere()
+    scene = scene if scene is not None else corridor_for_vision()
+    folder = cache_dir() / f"vision_calibration_{calibration_key(eye, scene, emd)}"
+    if not (folder / "calibration.json").exists():
+        # calibrate beside it and move it into place in one rename: concurrent workers never read half a folder
+        import os
+        import shutil
+        import uuid
+
+        tmp = folder.with_name(f".{folder.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
+        try:
+            calibrate(tmp, eye=eye, emd=emd, scene=scene, figures=False)
+            try:
+                os.rename(tmp, folder)
+            except OSError:  # another process got there first: its calibration is the same
+                if not (folder / "calibration.json").exists():
+                    raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    mx, mz, fit_x, fit_z = load(folder)
+    sweep = json.loads((folder / "calibration.json").read_text())["forward_sweep"]
+    return mx, mz, fit_x, fit_z, sweep
 
 
 def load(folder) -> tuple[MatchedFilter, MatchedFilter, VelocityFit, VelocityFit]:

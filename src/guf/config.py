@@ -1,0 +1,371 @@
+"""Experiment configs: a typed, validated description of one closed-loop run (TOML at the edge).
+
+Every run is described by an :class:`ExperimentConfig` (plant, scene, eye, sensors,
+controller, reference, disturbances, duration, seed). The defaults are the paper's
+experiment (Epstein et al. 2007 §V, as ``guf run paper``). Validation is pydantic's
+(strict types, no unknown keys, ranges per field); every error names the field by
+its dotted path, e.g. ``reference.speed_m_s: Input should be less than or equal to 0.5``.
+
+Units are in the field names (``_ms``, ``_mm``, ``_m_s``, ``_deg``, ``_hz``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from guf.errors import GufError
+
+
+class ConfigError(GufError):
+    """A config that does not validate: the message names every bad field."""
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_default=True)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _ints_as_floats(cls, v, info):
+        # TOML writes 5000 for 5000.0: accept integers where a float is declared (strict mode refuses them)
+        ann = cls.model_fields[info.field_name].annotation
+        if isinstance(v, int) and not isinstance(v, bool) and ann in (float, Finite):
+            return float(v)
+        if isinstance(v, (list, tuple)) and ann in (Vec3,):
+            return tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
+        if isinstance(v, list) and getattr(ann, "__origin__", None) is tuple:
+            return tuple(v)
+        return v
+
+
+class PlantConfig(_Section):
+    """The full flapping model (guf.plant)."""
+
+    six_dof: bool = Field(False, description="leave out-of-plane motion free (default: held in the x-z plane)")
+    steps_per_beat: int = Field(40, ge=8, le=4000, description="RK4 steps per wingbeat (docs/integrator.md)")
+    method: Literal["rk4", "rk2", "euler"] = "rk4"
+    coefficients: Literal["fmech", "dickinson1999"] = "fmech"
+    strips: int = Field(20, ge=1, le=200, description="blade elements per wing")
+    start_height_mm: Finite = Field(60.0, gt=0.0, le=10000.0, description="start height above the floor (mm)")
+    initial_velocity_m_s: Vec3 = Field((0.02, 0.0, 0.01), description="small initial error (x, y, z), m/s")
+    initial_roll_rate_rad_ms: Finite = Field(0.0, ge=-1.0, le=1.0, description="lateral perturbation, 6 DOF only")
+
+    @field_validator("initial_velocity_m_s")
+    @classmethod
+    def _speed(cls, v):
+        if math.hypot(*v) > 1.0:
+            raise ValueError(f"initial speed {math.hypot(*v):.3g} m/s is beyond the model's envelope (1 m/s)")
+        return v
+
+
+#: the closed loop's corridor (guf.vision.filters.corridor_for_vision): the defaults of scene "corridor"
+VISION_CORRIDOR = {"width_mm": 100.0, "floor_wavelength_mm": 100.0, "wall_wavelength_mm": 40.0}
+
+
+class SceneConfig(_Section):
+    """A scene from guf.vision.scene's registry; ``params`` are its builder's keyword arguments.
+
+    For the corridor, parameters not given are the closed loop's corridor's (VISION_CORRIDOR), so
+    changing one leaves the others as calibrated; other scenes take their builders' defaults."""
+
+    name: str = "corridor"
+    params: dict[str, float | int | str | bool] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults(cls, data):
+        if isinstance(data, dict) and data.get("name", "corridor") == "corridor":
+            data = {**data, "params": {**VISION_CORRIDOR, **(data.get("params") or {})}}
+        return data
+
+    @model_validator(mode="after")
+    def _build(self):
+        from guf.vision.scene import make_scene
+
+        make_scene(self.name, **self.params)  # raises UnknownSceneError / SceneError naming the problem
+        return self
+
+    def build(self):
+        from guf.vision.scene import make_scene
+
+        return make_scene(self.name, **self.params)
+
+
+class EyeConfig(_Section):
+    map: str = Field("icosphere", description="'icosphere' (642 facets) or the path of a CSV of unit vectors")
+    acceptance_deg: Finite = Field(7.53, gt=1.0, lt=30.0, description="Gaussian acceptance FWHM")
+    head: Literal["level", "body"] = "level"
+
+    def build(self):
+        from guf.vision.eye import Eye
+
+        if self.map == "icosphere":
+            return Eye.icosphere(acceptance_deg=self.acceptance_deg)
+        if not Path(self.map).is_file():
+            raise ConfigError(f"eye.map: no eye map file {self.map!r}")
+        return Eye.from_csv(self.map, acceptance_deg=self.acceptance_deg)
+
+
+class SensorsConfig(_Section):
+    kind: Literal["vision", "ideal"] = Field("vision", description="vision: eye -> EMDs -> matched filters; "
+                                             "ideal: true velocities (the haltere is always the true pitch rate)")
+    vision_rate_hz: Finite = Field(200.0, ge=50.0, le=2000.0)
+    forward_lowpass_ms: Finite = Field(200.0, ge=0.0, le=5000.0, description="lag on the visual forward estimate")
+    emd_tau_ms: Finite = Field(35.0, gt=1.0, le=500.0)
+
+
+class ControllerConfig(_Section):
+    preset: Literal["guf", "paper"] = Field("guf", description="designed on guf's model, or the paper's gains")
+    control_dt_ms: Finite = Field(1.0, ge=0.05, le=20.0)
+    discretisation: Literal["tustin", "zoh", "foh", "backward_diff", "euler"] = "tustin"
+
+
+class ReferenceConfig(_Section):
+    """A step in forward speed (the paper's): ``before_m_s`` until ``step_at_ms``, then ``speed_m_s``."""
+
+    kind: Literal["step"] = "step"
+    speed_m_s: Finite = Field(0.25, ge=0.0, le=0.5, description="set point after the step (the design envelope)")
+    before_m_s: Finite = Field(0.0, ge=0.0, le=0.5)
+    step_at_ms: Finite = Field(1000.0, ge=0.0)
+    smoothing_ms: Finite = Field(300.0, ge=0.0, le=10000.0, description="first-order shaping of the step")
+
+
+class GustConfig(_Section):
+    """A discrete 1-cosine gust: peak ``peak_m_s`` along ``direction`` (world frame), from start for duration."""
+
+    start_ms: Finite = Field(..., ge=0.0)
+    duration_ms: Finite = Field(..., gt=0.0, le=100000.0)
+    peak_m_s: Finite = Field(..., ge=-2.0, le=2.0)
+    direction: Vec3 = (-1.0, 0.0, 0.0)
+    shape: Literal["1-cosine"] = "1-cosine"
+
+    @field_validator("direction")
+    @classmethod
+    def _unit(cls, v):
+        n = math.sqrt(sum(x * x for x in v))
+        if n < 1e-12:
+            raise ValueError("direction must not be the zero vector")
+        return tuple(x / n for x in v)
+
+
+class TurbulenceConfig(_Section):
+    intensity_m_s: Vec3 = Field(..., description="rms per world axis (m/s)")
+    correlation_time_ms: Finite = Field(..., gt=0.0, le=1e6)
+    seed: int | None = Field(None, ge=0, description="default: the experiment's seed")
+    n_modes: int = Field(64, ge=1, le=4096)
+
+    @field_validator("intensity_m_s")
+    @classmethod
+    def _nonneg(cls, v):
+        if min(v) < 0.0 or max(v) > 2.0:
+            raise ValueError("intensities must lie in [0, 2] m/s")
+        return v
+
+
+class DisturbancesConfig(_Section):
+    """Air motion, felt by the aerodynamics only (the eye and halteres see the world, not the air)."""
+
+    wind_m_s: Vec3 = Field((0.0, 0.0, 0.0), description="steady wind, world frame (m/s)")
+    gusts: tuple[GustConfig, ...] = ()
+    turbulence: TurbulenceConfig | None = None
+
+    @field_validator("gusts", mode="before")
+    @classmethod
+    def _gust_list(cls, v):
+        return tuple(v) if isinstance(v, list) else v
+
+    @field_validator("wind_m_s")
+    @classmethod
+    def _wind(cls, v):
+        if math.hypot(*v) > 2.0:
+            raise ValueError("steady wind beyond 2 m/s is outside the model's envelope")
+        return v
+
+
+class AnalysisConfig(_Section):
+    settle_ms: Finite = Field(3000.0, ge=0.0, description="tracking errors are measured after this time")
+
+
+class ExperimentConfig(_Section):
+    """One closed-loop run. The defaults are the paper's experiment."""
+
+    name: str = "paper"
+    duration_ms: Finite = Field(5000.0, gt=0.0, le=600000.0)
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    plant: PlantConfig = PlantConfig()
+    scene: SceneConfig = SceneConfig()
+    eye: EyeConfig = EyeConfig()
+    sensors: SensorsConfig = SensorsConfig()
+    controller: ControllerConfig = ControllerConfig()
+    reference: ReferenceConfig = ReferenceConfig()
+    disturbances: DisturbancesConfig = DisturbancesConfig()
+    analysis: AnalysisConfig = AnalysisConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.reference.step_at_ms > self.duration_ms:
+            raise ValueError(f"reference.step_at_ms={self.reference.step_at_ms:g} is after the end of the run "
+                             f"(duration_ms={self.duration_ms:g})")
+        if self.sensors.kind == "vision":
+            sc = self.scene.build()
+            sc.check_pose((0.0, 0.0, self.plant.start_height_mm))
+        if self.analysis.settle_ms >= self.duration_ms:
+            raise ValueError(f"analysis.settle_ms={self.analysis.settle_ms:g} leaves nothing of the run "
+                             f"(duration_ms={self.duration_ms:g}) to measure the tracking on")
+        if self.plant.initial_roll_rate_rad_ms != 0.0 and not self.plant.six_dof:
+            raise ValueError("plant.initial_roll_rate_rad_ms needs plant.six_dof = true")
+        return self
+
+    # ------------------------------------------------------------------ I/O
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json")
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+
+    def to_toml(self) -> str:
+        return dumps_toml(self.to_dict())
+
+    def key(self) -> str:
+        """A stable identity of the run: sha256 of its canonical JSON (16 hex digits)."""
+        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+
+    def turbulence_seed(self) -> int | None:
+        t = self.disturbances.turbulence
+        return None if t is None else (t.seed if t.seed is not None else self.seed)
+
+
+# ---------------------------------------------------------------------- loading
+def _where(loc) -> str:
+    return ".".join(str(p) for p in loc) or "(top level)"
+
+
+def validate(data: dict, source: str = "config") -> ExperimentConfig:
+    """An ExperimentConfig from plain data, or a ConfigError naming every bad field."""
+    from guf.vision.scene import SceneError
+
+    try:
+        return ExperimentConfig.model_validate(data)
+    except ValidationError as e:
+        lines = []
+        for err in e.errors():
+            msg = err["msg"]
+            if err["type"] == "extra_forbidden":
+                msg = "unknown key"
+            msg = msg.removeprefix("Value error, ")
+            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {err['input']!r})" if err["type"] != "extra_forbidden"
+                                                           and not isinstance(err.get("input"), dict) else ""))
+        raise ConfigError(f"{source}: " + "; ".join(lines)) from None
+    except SceneError as e:
+        raise ConfigError(f"{source}: scene: {e}") from None
+
+
+def loads(text: str, source: str = "config") -> ExperimentConfig:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{source}: not valid TOML: {e}") from None
+    return validate(data, source)
+
+
+def load(path) -> ExperimentConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"no config file {str(path)!r}")
+    return loads(path.read_text(), source=str(path))
+
+
+# ---------------------------------------------------------------------- dotted paths
+def get_path(data: dict, path: str):
+    cur: Any = data
+    for part in path.split("."):
+        if isinstance(cur, (list, tuple)):
+            cur = cur[int(part)]
+        elif isinstance(cur, dict) and part in cur:
+            cur = cur[part]
+        else:
+            raise ConfigError(f"no config field {path!r}")
+    return cur
+
+
+def set_path(data: dict, path: str, value) -> dict:
+    """A copy of ``data`` with the field at the dotted ``path`` set (list items by index: gusts.0.peak_m_s)."""
+    out = json.loads(json.dumps(data))
+    parts = path.split(".")
+    cur: Any = out
+    for i, part in enumerate(parts[:-1]):
+        nxt_is_index = parts[i + 1].isdigit()
+        if isinstance(cur, list):
+            idx = int(part)
+            while len(cur) <= idx:
+                cur.append({})
+            cur = cur[idx]
+        else:
+            if part not in cur or cur[part] is None:
+                cur[part] = [] if nxt_is_index else {}
+            cur = cur[part]
+    last = parts[-1]
+    if isinstance(cur, list):
+        idx = int(last)
+        while len(cur) <= idx:
+            cur.append(None)
+        cur[idx] = value
+    else:
+        cur[last] = value
+    return out
+
+
+# ---------------------------------------------------------------------- TOML writing (configs only)
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ConfigError(f"cannot write a non-finite number {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise ConfigError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def dumps_toml(data: dict, prefix: str = "") -> str:
+    """TOML text of a config dict (tables for sections, arrays of tables for gusts; None values left out)."""
+    simple, tables, arrays = [], [], []
+    for k, v in data.items():
+        if v is None:
+            continue
+        if isinstance(v, dict) and not (prefix.endswith("scene") and k == "params"):
+            tables.append((k, v))
+        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, dict) for x in v):
+            arrays.append((k, v))
+        else:
+            simple.append(f"{_toml_key(k)} = {_toml_value(v)}")
+    out = "\n".join(simple)
+    for k, v in tables:
+        name = f"{prefix}.{k}" if prefix else k
+        out += f"\n\n[{name}]\n" + dumps_toml(v, name)
+    for k, v in arrays:
+        name = f"{prefix}.{k}" if prefix else k
+        for item in v:
+            out += f"\n\n[[{name}]]\n" + dumps_toml(item, name)
+    return out.strip("\n") + ("\n" if not prefix else "")

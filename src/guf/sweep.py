@@ -1,0 +1,551 @@
+"""Sweeps: many closed-loop runs over config fields, on Dask, resumable, combined into one dataset.
+
+A sweep file (TOML) names a base config, overrides, a grid and seeded random draws::
+
+    name = "gust_vs_speed"
+    base = "paper.toml"            # optional, relative to this file; default: the paper's experiment
+    retries = 2                    # re-runs of a run whose task raised (a lost worker's run is retried too)
+
+    [config]                       # overrides of the base, any config fields
+    duration_ms = 3000.0
+    sensors.kind = "ideal"
+
+    [grid]                         # every combination (dotted field paths; list items by index)
+    "reference.speed_m_s" = [0.1, 0.2, 0.3]
+    "disturbances.gusts.0.peak_m_s" = [0.0, 0.1]
+
+    [random]                       # `draws` seeded draws, crossed with the grid
+    draws = 4
+    seed = 1
+    [random.fields]
+    "disturbances.turbulence.seed" = {integers = [0, 1000000]}
+    "plant.start_height_mm" = {uniform = [40.0, 80.0]}
+
+Every run is validated before any starts. Each run's result is written, atomically,
+to ``OUT/runs/<key>.nc`` (key = hash of the run's whole config) by the driver only,
+so a rerun of an interrupted sweep finds what is done and computes only the
+missing runs, and no run is ever written twice or half. Runs that diverge are
+results (status ``diverged``); runs whose config the model refuses are recorded as
+``failed`` with the reason; runs lost to infrastructure (a task that kept raising,
+a worker that kept dying) are reported and left missing, so the next rerun retries
+them. ``OUT/sweep.nc`` combines every run: the swept fields are coordinates.
+"""
+
+from __future__ import annotations
+
+import importlib
+import itertools
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import xarray as xr
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from guf._version import __version__
+from guf.config import ConfigError, ExperimentConfig, get_path, set_path, validate
+from guf.errors import GufError
+
+DEFAULT_RUNNER = "guf.sweep:run_dataset"
+SERIES = ("x_dot", "x_dot_set_point", "x_dot_estimate", "z_dot", "theta")
+
+
+class SweepError(GufError):
+    """A sweep file that does not validate, or a sweep that cannot proceed."""
+
+
+class Draw(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    uniform: tuple[float, float] | None = None
+    integers: tuple[int, int] | None = None
+    choice: tuple[Any, ...] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("uniform", "integers", "choice") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of uniform = [low, high], integers = [low, high] or choice = [...]")
+        for k in ("uniform", "integers"):
+            v = getattr(self, k)
+            if v is not None and not v[0] < v[1]:
+                raise ValueError(f"{k} needs low < high, got {list(v)}")
+        if self.choice is not None and not self.choice:
+            raise ValueError("choice needs at least one value")
+        return self
+
+    def sample(self, rng: np.random.Generator, n: int) -> list:
+        if self.uniform is not None:
+            return [float(x) for x in rng.uniform(self.uniform[0], self.uniform[1], n)]
+        if self.integers is not None:
+            return [int(x) for x in rng.integers(self.integers[0], self.integers[1], n, endpoint=True)]
+        return [self.choice[int(i)] for i in rng.integers(0, len(self.choice), n)]
+
+
+class RandomSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    draws: int = Field(..., ge=1, le=1_000_000)
+    seed: int = Field(..., ge=0)
+    fields: dict[str, Draw] = Field(..., min_length=1, description="config field -> its distribution")
+
+
+class SweepSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str = "sweep"
+    base: str | None = None
+    retries: int = Field(2, ge=0, le=20)
+    config: dict[str, Any] = Field(default_factory=dict)
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+    random: RandomSpec | None = None
+    series: Literal["auto", "none"] = "auto"
+
+    @field_validator("grid")
+    @classmethod
+    def _nonempty(cls, g):
+        for k, v in g.items():
+            if not v:
+                raise ValueError(f"grid {k!r} has no values")
+            if len(set(json.dumps(x, sort_keys=True) for x in v)) != len(v):
+                raise ValueError(f"grid {k!r} repeats a value")
+        return g
+
+
+@dataclass(frozen=True)
+class Run:
+    index: tuple  # position on the grid axes, then the draw
+    key: str
+    config: ExperimentConfig
+    coords: dict
+
+
+@dataclass
+class Plan:
+    spec: SweepSpec
+    base: dict
+    grid_dims: list[str]
+    grid_values: dict[str, list]
+    draw_fields: dict[str, list]
+    runs: list[Run]
+
+    @property
+    def dims(self) -> list[str]:
+        return self.grid_dims + (["draw"] if self.draw_fields else [])
+
+    @property
+    def shape(self) -> tuple:
+        n_draw = len(next(iter(self.draw_fields.values()))) if self.draw_fields else None
+        return tuple(len(self.grid_values[d]) for d in self.grid_dims) + ((n_draw,) if n_draw else ())
+
+
+def _flatten_overrides(d: dict, prefix: str = "") -> dict:
+    """{"sensors": {"kind": "ideal"}} -> {"sensors.kind": "ideal"} (tables become dotted paths, lists of tables kept)."""
+    out = {}
+    for k, v in d.items():
+        p = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict) and not p.endswith("scene.params"):
+            out.update(_flatten_overrides(v, p))
+        else:
+            out[p] = v
+    return out
+
+
+def load_spec(path) -> tuple[SweepSpec, Path]:
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"no sweep file {str(path)!r}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{path}: not valid TOML: {e}") from None
+    return spec_from_dict(data, str(path)), path.parent
+
+
+def spec_from_dict(data: dict, source: str = "sweep") -> SweepSpec:
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError as e:
+        msgs = [f"{'.'.join(str(p) for p in err['loc'])}: {'unknown key' if err['type'] == 'extra_forbidden' else err['msg']}"
+                for err in e.errors()]
+        raise SweepError(f"{source}: " + "; ".join(msgs)) from None
+
+
+def plan(spec: SweepSpec, folder: Path | None = None) -> Plan:
+    """Every run of the sweep, validated (a ConfigError names the run and the field)."""
+    if spec.base:
+        from guf.config import load as load_config
+
+        bp = Path(spec.base)
+        if not bp.is_absolute() and folder is not None:
+            bp = folder / bp
+        base = load_config(bp).to_dict()
+    else:
+        base = ExperimentConfig().to_dict()
+    for p, v in _flatten_overrides(spec.config).items():
+        base = set_path(base, p, v)
+    try:
+        base_cfg = validate(base, "sweep [config]")
+    except ConfigError as e:
+        raise SweepError(str(e)) from None
+    base = base_cfg.to_dict()
+    draw_fields = {}
+    if spec.random is not None:
+        fields = spec.random.fields
+        # one stream per field, in sorted order: adding a field does not change the others' draws
+        for i, (k, d) in enumerate(sorted(fields.items())):
+            draw_fields[k] = d.sample(np.random.default_rng([spec.random.seed, i]), spec.random.draws)
+    overlap = set(spec.grid) & set(draw_fields)
+    if overlap:
+        raise SweepError(f"fields both on the grid and drawn at random: {sorted(overlap)}")
+    for k in list(spec.grid) + list(draw_fields):
+        try:
+            get_path(base, k)
+        except (ConfigError, IndexError, ValueError):
+            if not k.split(".")[-1] or "." not in k:
+                raise SweepError(f"no config field {k!r} to sweep") from None
+            # a field the base leaves unset (e.g. an optional section) may still be valid once set
+    grid_dims = list(spec.grid)
+    grid_values = {k: list(v) for k, v in spec.grid.items()}
+    n_draw = spec.random.draws if spec.random is not None else 0
+    runs = []
+    grid_iter = itertools.product(*[range(len(grid_values[d])) for d in grid_dims]) if grid_dims else [()]
+    for gidx in grid_iter:
+        for j in (range(n_draw) if n_draw else [None]):
+            data = base
+            coords = {}
+            for d, i in zip(grid_dims, gidx):
+                data = set_path(data, d, grid_values[d][i])
+                coords[d] = grid_values[d][i]
+            if j is not None:
+                for k, vals in draw_fields.items():
+                    data = set_path(data, k, vals[j])
+                    coords[k] = vals[j]
+            where = ", ".join(f"{k}={v!r}" for k, v in coords.items()) or "base"
+            try:
+                cfg = validate(data, f"sweep run ({where})")
+            except ConfigError as e:
+                raise SweepError(str(e)) from None
+            runs.append(Run(tuple(gidx) + ((j,) if j is not None else ()), cfg.key(), cfg, coords))
+    return Plan(spec, base, grid_dims, grid_values, draw_fields, runs)
+
+
+# ---------------------------------------------------------------------- one run (on a worker)
+def run_dataset(config_json: str) -> xr.Dataset:
+    """Run one config (JSON text) and return its result dataset, loaded in memory.
+
+    A config the model refuses (e.g. a set point beyond the visual estimate's range) gives a
+    'failed' dataset naming the reason: it is deterministic, so retrying would not help."""
+    from guf.experiments import configured
+
+    cfg = validate(json.loads(config_json), "run")
+    try:
+        out = configured.run(cfg)
+    except GufError as e:
+        return failed_dataset(cfg, f"{type(e).__name__}: {e}")
+    return out.dataset.load()
+
+
+def failed_dataset(cfg: ExperimentConfig, message: str) -> xr.Dataset:
+    return xr.Dataset(attrs={"guf_version": __version__, "config_toml": cfg.to_toml(), "config_json": cfg.to_json(),
+                             "run_key": cfg.key(), "status": "failed", "message": message})
+
+
+def _resolve(runner: str):
+    mod, _, fn = runner.partition(":")
+    return getattr(importlib.import_module(mod), fn)
+
+
+def _call(runner: str, config_json: str, dest: str | None = None):
+    """On a worker: run, and write the result file atomically to dest (shared filesystem) or return the dataset."""
+    ds = _resolve(runner)(config_json)
+    if dest is None:
+        return ds
+    from guf.io import atomic_write_netcdf
+
+    atomic_write_netcdf(dest, ds)
+    return {"run_key": ds.attrs.get("run_key"), "status": ds.attrs.get("status")}
+
+
+# ---------------------------------------------------------------------- the driver
+def run_path(out: Path, key: str) -> Path:
+    return Path(out) / "runs" / f"{key}.nc"
+
+
+def completed(out: Path, keys) -> set:
+    """Keys whose result file is in place and readable (a file is only ever there whole: atomic writes)."""
+    done = set()
+    for k in keys:
+        p = run_path(out, k)
+        if p.exists():
+            try:
+                with xr.open_dataset(p, engine="netcdf4") as ds:
+                    if ds.attrs.get("run_key") == k:
+                        done.add(k)
+            except Exception:  # noqa: BLE001 - an unreadable file is redone (and overwritten atomically)
+                pass
+    return done
+
+
+@dataclass
+class SweepResult:
+    plan: Plan
+    out: Path
+    computed: int
+    reused: int
+    lost: list
+    dataset: xr.Dataset | None
+
+    def to_dict(self) -> dict:
+        st = {}
+        if self.dataset is not None:
+            for s in self.dataset["status"].values.ravel():
+                st[str(s)] = st.get(str(s), 0) + 1
+        return {"runs": len(self.plan.runs), "distinct_runs": len({r.key for r in self.plan.runs}),
+                "computed": self.computed, "reused": self.reused, "lost": self.lost, "status": st,
+                "out": str(self.out)}
+
+
+def run_sweep(spec: SweepSpec, out, folder: Path | None = None, workers: int = 2, scheduler: str | None = None,
+              progress: bool = True, runner: str = DEFAULT_RUNNER, threads_per_worker: int = 1,
+              log=print, shared_fs: bool = True) -> SweepResult:
+    """Run (or finish) a sweep into ``out``; returns what was computed, reused and lost, and the combined dataset.
+
+    shared_fs: workers write their result files (atomically) into out/runs themselves, which needs OUT on a
+    filesystem they share with the driver (always true for the local cluster); False sends each dataset back to
+    the driver, which writes it."""
+    out = Path(out)
+    p = plan(spec, folder)
+    keys = list(dict.fromkeys(r.key for r in p.runs))  # distinct, in plan order
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    with _driver_lock(out):
+        return _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per_worker, log, shared_fs)
+
+
+class _driver_lock:
+    """One driver per output folder: an advisory lock the kernel drops when the driver dies (even by SIGKILL).
+    Temporary files a killed driver left behind are removed once the lock is held."""
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / ".driver.lock"
+
+    def __enter__(self):
+        self.fh = open(self.path, "a+")
+        try:
+            import fcntl
+
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # no flock (Windows): no protection against two drivers
+            pass
+        except OSError:
+            self.fh.close()
+            raise SweepError(f"another guf sweep is writing to {self.path.parent}; wait for it or use another --out")
+        for tmp in list((self.path.parent / "runs").glob(".*.tmp")) + list(self.path.parent.glob(".*.tmp")):
+            tmp.unlink(missing_ok=True)
+        return self
+
+    def __exit__(self, *exc):
+        self.fh.close()
+        return False
+
+
+def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per_worker, log, shared_fs) -> SweepResult:
+    from tqdm.auto import tqdm
+
+    from guf.io import atomic_write_json, atomic_write_netcdf, atomic_write_text
+
+    atomic_write_text(out / "sweep.json", json.dumps({
+        "guf_version": __version__, "spec": spec.model_dump(mode="json"), "dims": p.dims,
+        "runs": [{"index": list(r.index), "key": r.key, "coords": r.coords} for r in p.runs]},
+        indent=1, default=str))
+    done = completed(out, keys)
+    todo = [k for k in keys if k not in done]
+    by_key = {r.key: r for r in p.runs}
+    lost = []
+    computed = 0
+    if todo:
+        log(f"sweep {spec.name!r}: {len(keys)} runs, {len(done)} already done, computing {len(todo)}")
+        client, cluster = _client(scheduler, workers, threads_per_worker)
+        try:
+            from distributed import as_completed
+
+            futs = {client.submit(_call, runner, by_key[k].config.to_json(),
+                                  str(run_path(out, k).resolve()) if shared_fs else None, key=f"guf-run-{k}",
+                                  pure=False, retries=spec.retries): k for k in todo}
+            with tqdm(total=len(keys), initial=len(done), unit="run", desc=spec.name, disable=not progress,
+                      dynamic_ncols=True) as bar:
+                for fut in as_completed(futs):
+                    k = futs[fut]
+                    try:
+                        ds = fut.result()
+                    except Exception as e:  # noqa: BLE001 - infrastructure loss after retries: left for a rerun
+                        lost.append({"key": k, "coords": by_key[k].coords, "error": f"{type(e).__name__}: {e}"})
+                    else:
+                        got = ds["run_key"] if isinstance(ds, dict) else ds.attrs.get("run_key")
+                        if got != k:
+                            lost.append({"key": k, "coords": by_key[k].coords,
+                                         "error": f"the runner returned run {got!r}"})
+                        elif isinstance(ds, dict):
+                            if not run_path(out, k).exists():
+                                raise SweepError(f"a worker wrote {run_path(out, k)} but this driver cannot see it: "
+                                                 "workers on other machines need OUT on a shared filesystem, or "
+                                                 "--no-shared-fs")
+                            computed += 1
+                        else:
+                            atomic_write_netcdf(run_path(out, k), ds)
+                            computed += 1
+                    fut.release()
+                    bar.update(1)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    else:
+        log(f"sweep {spec.name!r}: all {len(keys)} runs already done")
+    ds = None
+    if not lost:
+        ds = combine(p, out)
+        atomic_write_netcdf(out / "sweep.nc", ds)
+        try:
+            plot(ds, out / "sweep.png")
+        except Exception as e:  # noqa: BLE001 - a plot must not lose the data
+            log(f"no sweep plot: {e}")
+    res = SweepResult(p, out, computed, len(done), lost, ds)
+    atomic_write_json(out / "summary.json", res.to_dict())
+    return res
+
+
+def _client(scheduler: str | None, workers: int, threads_per_worker: int):
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except OSError as e:
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler!r}: {e}") from None
+    if workers < 1:
+        raise SweepError(f"workers must be at least 1, got {workers}")
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=threads_per_worker, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+# ---------------------------------------------------------------------- combining
+def _coord_values(vals: list):
+    try:
+        arr = np.asarray(vals)
+        if arr.dtype.kind in "fiub" and arr.ndim == 1:
+            return arr
+    except (ValueError, TypeError):
+        pass
+    return np.asarray([json.dumps(v) if not isinstance(v, str) else v for v in vals], dtype=object)
+
+
+def combine(p: Plan, out: Path) -> xr.Dataset:
+    """One dataset of the whole sweep: swept fields as coordinates, per-run figures and status, and the
+    time series when every run shares one time axis."""
+    from guf.experiments.configured import SUMMARY_UNITS
+
+    shape = p.shape or (len(p.runs),)
+    dims = p.dims or ["run"]
+    n = len(p.runs)
+    flat = {k: np.full(n, np.nan) for k in SUMMARY_UNITS}
+    status = np.empty(n, dtype=object)
+    message = np.empty(n, dtype=object)
+    keys = np.empty(n, dtype=object)
+    per_run = {}  # key -> (time, {series}) of the runs read so far
+    for i, r in enumerate(p.runs):
+        with xr.open_dataset(run_path(out, r.key), engine="netcdf4") as ds:
+            status[i] = ds.attrs["status"]
+            message[i] = ds.attrs.get("message", "")
+            keys[i] = r.key
+            for k in SUMMARY_UNITS:
+                if k in ds:
+                    flat[k][i] = float(ds[k].values)
+            if p.spec.series == "auto" and r.key not in per_run and "time" in ds.dims:
+                per_run[r.key] = (ds["time"].values, {v: ds[v].values for v in SERIES if v in ds})
+    # time series when every run's time axis is a prefix of the longest (diverged runs stop early)
+    time = None
+    if p.spec.series == "auto" and per_run:
+        time = max((t for t, _ in per_run.values()), key=len)
+        if not all(np.array_equal(t, time[:t.size]) for t, _ in per_run.values()):
+            time = None
+    series = {}
+    if time is not None:
+        for v in SERIES:
+            a = np.full((n, time.size), np.nan)
+            for i, r in enumerate(p.runs):
+                if r.key in per_run and v in per_run[r.key][1]:
+                    x = per_run[r.key][1][v]
+                    a[i, :x.size] = x
+            series[v] = a
+    coords = {}
+    for d in p.grid_dims:
+        coords[d] = (d, _coord_values(p.grid_values[d]), {"long_name": f"swept config field {d}"})
+    if p.draw_fields:
+        coords["draw"] = ("draw", np.arange(p.spec.random.draws))
+        for k, vals in p.draw_fields.items():
+            coords[k] = ("draw", _coord_values(vals), {"long_name": f"config field {k}, drawn at random"})
+    data = {}
+    for k, u in SUMMARY_UNITS.items():
+        data[k] = (dims, flat[k].reshape(shape), {"units": u})
+    data["status"] = (dims, status.reshape(shape).astype(str), {"long_name": "ok | diverged | failed"})
+    data["message"] = (dims, message.reshape(shape).astype(str))
+    data["run_key"] = (dims, keys.reshape(shape).astype(str), {"long_name": f"result file runs/<key>.nc"})
+    if series:
+        coords["time"] = ("time", time, {"units": "ms"})
+        with xr.open_dataset(run_path(out, p.runs[0].key), engine="netcdf4") as d0:
+            attrs = {v: dict(d0[v].attrs) for v in SERIES if v in d0}
+        for v, a in series.items():
+            data[v] = (dims + ["time"], a.reshape(shape + (time.size,)), attrs.get(v, {}))
+    ds = xr.Dataset(data, coords=coords, attrs={
+        "title": f"guf sweep {p.spec.name!r}", "guf_version": __version__,
+        "sweep_json": json.dumps(p.spec.model_dump(mode="json"), default=str),
+        "base_config_toml": validate(p.base).to_toml(), "n_runs": n,
+        "units": "per variable in 'units'; each run's whole config is in runs/<run_key>.nc"})
+    return ds
+
+
+def plot(ds: xr.Dataset, path, var: str = "tracking_rms_m_s") -> None:
+    """The sweep's tracking error against its swept fields (heat map for two grid axes, lines for one)."""
+    from guf.plots import figure, save
+
+    dims = [d for d in ds[var].dims]
+    v = ds[var]
+    fig, ax = figure(1, 1, width=5.2, height=3.8)
+    a = ax[0, 0]
+    bad = ds["status"] != "ok"
+    if len(dims) == 2 and "draw" not in dims:
+        x, y = ds[dims[1]].values, ds[dims[0]].values
+        m = a.pcolormesh(np.arange(x.size), np.arange(y.size), v.values, shading="nearest", cmap="viridis")
+        fig.colorbar(m, ax=a, label=f"{var} ({v.attrs.get('units', '')})")
+        for (i, j) in zip(*np.nonzero(bad.values)):
+            a.text(j, i, "×", ha="center", va="center", color="r")
+        for i in range(y.size):
+            for j in range(x.size):
+                if np.isfinite(v.values[i, j]):
+                    a.text(j, i, f"{v.values[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w")
+        a.set_xticks(np.arange(x.size), [f"{t:g}" if isinstance(t, (float, int, np.number)) else str(t) for t in x])
+        a.set_yticks(np.arange(y.size), [f"{t:g}" if isinstance(t, (float, int, np.number)) else str(t) for t in y])
+        a.set_xlabel(dims[1])
+        a.set_ylabel(dims[0])
+    elif len(dims) == 1 and dims[0] != "draw":
+        a.plot(ds[dims[0]].values, v.values, "o-")
+        a.plot(ds[dims[0]].values[bad.values], v.values[bad.values], "rx")
+        a.set_xlabel(dims[0])
+        a.set_ylabel(f"{var} ({v.attrs.get('units', '')})")
+    else:
+        drawn = [c for c in ds.coords if ds[c].dims == ("draw",) and c != "draw"]
+        xs = ds[drawn[0]].values if drawn else np.arange(v.sizes.get("draw", v.size))
+        other = [d for d in dims if d != "draw"]
+        vv = v.transpose(*other, "draw").values.reshape(-1, v.sizes.get("draw", 1)) if "draw" in dims else v.values[None]
+        for row in vv:
+            a.plot(xs, row, "o", ms=3)
+        a.set_xlabel(drawn[0] if drawn else "draw")
+        a.set_ylabel(f"{var} ({v.attrs.get('units', '')})")
+    a.set_title(ds.attrs.get("title", ""), fontsize=9)
+    save(fig, path)

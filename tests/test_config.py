@@ -1,0 +1,144 @@
+"""Experiment configs: validation that names the field, the paper's experiment as the default, TOML
+round trips, self-describing and atomically written result files, bit-identical reruns."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from guf import config as C
+from guf.experiments import configured as R
+
+SHORT = {"duration_ms": 60.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 30.0},
+         "reference": {"step_at_ms": 0.0}}
+
+
+def test_defaults_are_the_papers_experiment():
+    """The default config is `guf run paper`'s experiment field for field (experiments/paper.py)."""
+    from guf.experiments.paper import PAPER_EXPERIMENT as P
+
+    c = C.ExperimentConfig()
+    assert (c.reference.speed_m_s, c.reference.step_at_ms, c.duration_ms, c.reference.smoothing_ms) == \
+        (P.speed_m_s, P.step_at_ms, P.duration_ms, P.smoothing_ms)
+    assert (c.controller.control_dt_ms, c.controller.preset, not c.plant.six_dof) == (P.control_dt_ms, P.preset, True)
+    assert c.plant.initial_velocity_m_s == P.initial_error_m_s and c.plant.start_height_mm == P.height_mm
+    assert (c.sensors.kind, 1000.0 / c.sensors.vision_rate_hz, c.sensors.forward_lowpass_ms) == \
+        (P.sensors, P.vision_dt_ms, P.forward_lowpass_ms)
+    assert c.scene.name == "corridor" and c.eye.map == "icosphere" and c.eye.acceptance_deg == 7.53
+
+
+def test_default_config_flies_exactly_the_paper_run():
+    """The first 1200 ms (hover and the start of the step) of the default config, vision and all, equal the
+    paper experiment's full-model run bit for bit."""
+    from dataclasses import replace
+
+    from guf.experiments.paper import PAPER_EXPERIMENT
+    from guf.experiments.step import run
+
+    cfg = C.validate({"duration_ms": 1200.0, "analysis": {"settle_ms": 1100.0}})
+    mine = R.run(cfg)
+    theirs = run(replace(PAPER_EXPERIMENT, duration_ms=1200.0), progress=False)["full"]
+    assert mine.status == "ok"
+    assert np.array_equal(mine.dataset["x_dot"].values, theirs.state[:, 0])
+    assert np.array_equal(mine.dataset["x_dot_estimate"].values, theirs.estimate[:, 0])
+    assert np.array_equal(mine.dataset["phi"].values, theirs.command[:, 0])
+
+
+@pytest.mark.parametrize("toml, match", [
+    ("durationms = 5", r"durationms: unknown key"),
+    ("[plant]\nsix_dof = 1", r"plant\.six_dof: Input should be a valid boolean"),
+    ('duration_ms = "5000"', r"duration_ms: Input should be a valid number"),
+    ("[reference]\nspeed_m_s = 0.9", r"reference\.speed_m_s: Input should be less than or equal to 0\.5"),
+    ("[plant]\nsteps_per_beat = 2", r"plant\.steps_per_beat: Input should be greater than or equal to 8"),
+    ("[sensors]\nkind = 'sonar'", r"sensors\.kind: Input should be 'vision' or 'ideal'"),
+    ("[scene]\nname = 'moon'", r"unknown scene 'moon'"),
+    ("[scene]\nparams = {width = 3.0}", r"scene.*unexpected keyword argument 'width'"),
+    ("[plant]\nstart_height_mm = -5.0", r"plant\.start_height_mm: Input should be greater than 0"),
+    ("[scene]\nparams = {ceiling_height_mm = 50.0}\n[plant]\nstart_height_mm = 60.0", r"ceiling"),
+    ("[disturbances]\nwind_m_s = [0.0, 0.0]", r"disturbances\.wind_m_s"),
+    ("[disturbances]\nwind_m_s = [1e400, 0.0, 0.0]", r"disturbances\.wind_m_s\.0: Input should be a finite number"),
+    ("[[disturbances.gusts]]\nstart_ms = 100.0\nduration_ms = 50.0", r"disturbances\.gusts\.0\.peak_m_s: Field required"),
+    ("[disturbances.turbulence]\nintensity_m_s = [0.1, 0.0, -0.1]\ncorrelation_time_ms = 50.0",
+     r"disturbances\.turbulence\.intensity_m_s"),
+    ("duration_ms = 500.0", r"step_at_ms=1000 is after the end"),
+    ("seed = -1", r"seed: Input should be greater than or equal to 0"),
+    ("[plant\n", r"not valid TOML"),
+])
+def test_bad_configs_name_the_field(toml, match):
+    with pytest.raises(C.ConfigError, match=match):
+        C.loads(toml)
+
+
+def test_toml_round_trip_and_stable_key():
+    cfg = C.validate({**SHORT, "disturbances": {"wind_m_s": [0.1, 0.0, 0.0],
+                                                "gusts": [{"start_ms": 10.0, "duration_ms": 20.0, "peak_m_s": 0.2}],
+                                                "turbulence": {"intensity_m_s": [0.02, 0.0, 0.01],
+                                                               "correlation_time_ms": 40.0}}})
+    again = C.loads(cfg.to_toml())
+    assert again == cfg and again.key() == cfg.key()
+    assert C.validate(json.loads(cfg.to_json())) == cfg
+    assert cfg.turbulence_seed() == cfg.seed  # the turbulence takes the experiment's seed unless given its own
+    assert C.validate({**SHORT, "seed": 1}).key() != C.validate(SHORT).key()
+
+
+def test_result_file_is_self_describing(tmp_path):
+    cfg = C.validate(SHORT)
+    out = R.run(cfg)
+    R.write(out, tmp_path)
+    ds = xr.open_dataset(tmp_path / "results.nc")
+    assert ds.attrs["guf_version"] and ds.attrs["run_key"] == cfg.key()
+    assert C.loads(ds.attrs["config_toml"]) == cfg == C.validate(json.loads(ds.attrs["config_json"]))
+    assert C.load(tmp_path / "config.toml") == cfg
+    for v in list(ds.data_vars) + ["time"]:
+        assert ds[v].attrs.get("units"), v
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "ok"
+
+
+def test_same_config_and_seed_give_bit_identical_data():
+    cfg = C.validate(SHORT)
+    a, b = R.run(cfg).dataset, R.run(cfg).dataset
+    assert list(a.data_vars) == list(b.data_vars)
+    for v in a.data_vars:
+        assert a[v].values.tobytes() == b[v].values.tobytes(), v
+    assert a.attrs == b.attrs
+
+
+def test_interrupted_write_keeps_the_old_file_and_leaves_no_partial(tmp_path, monkeypatch):
+    from guf.io import atomic_write_netcdf
+
+    cfg = C.validate(SHORT)
+    out = R.run(cfg)
+    R.write(out, tmp_path)
+    before = (tmp_path / "results.nc").read_bytes()
+
+    def broken(self, path, *a, **k):
+        with open(path, "wb") as fh:
+            fh.write(b"CDF half a file")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", broken)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_netcdf(tmp_path / "results.nc", out.dataset)
+    assert (tmp_path / "results.nc").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.toml", "results.nc", "run.png", "summary.json"]
+
+
+def test_cli_runs_a_config_and_refuses_a_bad_one(tmp_path):
+    good = tmp_path / "run.toml"
+    good.write_text('name = "cli"\nduration_ms = 60.0\n[sensors]\nkind = "ideal"\n[analysis]\nsettle_ms = 30.0\n'
+                    '[reference]\nstep_at_ms = 0.0\n')
+    cmd = [sys.executable, "-c", "from guf.cli import main; main()", "run"]
+    r = subprocess.run(cmd + [str(good), "--out", str(tmp_path / "o"), "--no-progress"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "o" / "results.nc").exists() and "tracking rms" in r.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[reference]\nspeed_m_s = 2.0\n")
+    r = subprocess.run(cmd + [str(bad), "--out", str(tmp_path / "b")], capture_output=True, text=True)
+    assert r.returncode == 2 and "reference.speed_m_s" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "b").exists()
+    r = subprocess.run([sys.executable, "-c", "from guf.cli import main; main()", "config", "default"],
+                       capture_output=True, text=True)
+    assert C.loads(r.stdout) == C.ExperimentConfig()
