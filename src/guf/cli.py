@@ -200,9 +200,96 @@ def envelope_cmd(as_json, plot, max_speed_m_s, points):
     click.echo(f"phi*(v) = {ff['phi_rad']}; f*(v) = {ff['f_khz']}; theta*(v) = {ff['theta_rad']} (polyval order)")
 
 
-@app.group("run")
+class _RunGroup(click.Group):
+    """``guf run CONFIG.toml`` runs a config; ``guf run NAME ...`` the named experiments."""
+
+    def resolve_command(self, ctx, args):
+        if args and args[0] not in self.commands and (args[0].endswith(".toml") or Path(args[0]).is_file()):
+            return "config", self.commands["config"], args
+        return super().resolve_command(ctx, args)
+
+    def format_usage(self, ctx, formatter):
+        formatter.write_usage(ctx.command_path, "CONFIG.toml [--out DIR] | COMMAND [ARGS]...")
+
+
+@app.group("run", cls=_RunGroup)
 def run_group():
-    """Closed-loop experiments."""
+    """Closed-loop experiments: a config file (guf run CONFIG.toml --out DIR; `guf config default` prints the
+    paper's), or a named experiment."""
+
+
+@run_group.command("config", hidden=True)
+@click.argument("config_file", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder (default: results/<config name>).")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def run_config_cmd(config_file, out, progress):
+    """Run the experiment a TOML config describes; writes results.nc, summary.json, config.toml, run.png."""
+    from guf.config import load
+    from guf.experiments import configured
+
+    cfg = load(config_file)
+    out = out or Path("results") / cfg.name
+    res = configured.run(cfg, progress=progress)
+    configured.write(res, out)
+    s = res.summary
+    click.echo(f"{cfg.name}: {res.message}; after {cfg.analysis.settle_ms:g} ms tracking rms "
+               f"{s['tracking_rms_m_s']:.4f} m/s (mean {s['tracking_mean_m_s']:+.4f}); wrote {out}/")
+    if res.status != "ok":
+        sys.exit(1)
+
+
+@app.group("config")
+def config_group():
+    """Experiment configs (TOML): the default, and checks."""
+
+
+@config_group.command("default")
+def config_default():
+    """Print the default config (the paper's experiment) as TOML."""
+    from guf.config import ExperimentConfig
+
+    click.echo(ExperimentConfig().to_toml(), nl=False)
+
+
+@config_group.command("check")
+@click.argument("config_file", type=click.Path(path_type=Path, dir_okay=False))
+def config_check(config_file):
+    """Validate a config and print it resolved (every default filled in)."""
+    from guf.config import load
+
+    cfg = load(config_file)
+    click.echo(f"# {config_file}: valid; run key {cfg.key()}")
+    click.echo(cfg.to_toml(), nl=False)
+
+
+@app.command("sweep")
+@click.argument("sweep_file", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Output folder (default: results/sweeps/<sweep name>); a rerun into it finishes the sweep.")
+@click.option("--workers", type=click.IntRange(1, 256), default=2, show_default=True,
+              help="Local Dask workers (one process each).")
+@click.option("--scheduler", type=str, default=None, help="Address of an existing Dask scheduler (tcp://host:port).")
+@click.option("--shared-fs/--no-shared-fs", default=True, show_default=True,
+              help="Workers write result files into OUT themselves (needs OUT on a filesystem they share); "
+                   "--no-shared-fs sends results back to this driver to write.")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+def sweep_cmd(sweep_file, out, workers, scheduler, shared_fs, progress):
+    """Run a sweep of configs on Dask; reruns compute only the missing runs. Writes runs/, sweep.nc, sweep.png."""
+    from guf.sweep import load_spec, run_sweep
+
+    spec, folder = load_spec(sweep_file)
+    out = out or Path("results") / "sweeps" / spec.name
+    res = run_sweep(spec, out, folder=folder, workers=workers, scheduler=scheduler, progress=progress,
+                    log=lambda m: click.echo(m, err=True), shared_fs=shared_fs)
+    d = res.to_dict()
+    click.echo(f"{spec.name}: {d['runs']} runs ({d['computed']} computed, {d['reused']} reused); status "
+               + ", ".join(f"{k} {v}" for k, v in sorted(d["status"].items())) + f"; wrote {out}/")
+    if res.lost:
+        for L in res.lost[:5]:
+            click.echo(f"guf: lost run {L['key']} {L['coords']}: {L['error']}", err=True)
+        click.echo(f"guf: error: {len(res.lost)} runs lost; rerun the same command to retry them", err=True)
+        sys.exit(1)
 
 
 @run_group.command("step")
