@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-all bench docs clean
+.PHONY: run test test-all bench sweep docs clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 
 test-all: $(STAMP)
 	GUF_SLOW=1 $(PY) -m pytest -n 2 -q
+
+sweep: $(STAMP)
+	$(VENV)/bin/guf sweep examples/sweep_gust_speed.toml --out results/sweeps/gust_speed
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

@@ -97,13 +97,40 @@ def test_result_file_is_self_describing(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == "ok"
 
 
+GUSTY = {**SHORT, "duration_ms": 120.0, "seed": 7,
+         "disturbances": {"wind_m_s": [-0.05, 0.0, 0.0],
+                          "gusts": [{"start_ms": 20.0, "duration_ms": 40.0, "peak_m_s": 0.1}],
+                          "turbulence": {"intensity_m_s": [0.03, 0.0, 0.02], "correlation_time_ms": 30.0}}}
+
+
 def test_same_config_and_seed_give_bit_identical_data():
-    cfg = C.validate(SHORT)
+    """Steady wind, a gust and seeded turbulence: two runs of one config are equal bit for bit; another
+    seed draws another turbulence."""
+    cfg = C.validate(GUSTY)
     a, b = R.run(cfg).dataset, R.run(cfg).dataset
     assert list(a.data_vars) == list(b.data_vars)
     for v in a.data_vars:
         assert a[v].values.tobytes() == b[v].values.tobytes(), v
     assert a.attrs == b.attrs
+    w = a["wind"].values
+    assert np.ptp(w[:, 0]) > 0.05 and np.all(w[:, 1] == 0.0)  # the air moves (gust + turbulence), in the plane
+    c = R.run(C.validate({**GUSTY, "seed": 8})).dataset
+    assert not np.array_equal(c["wind"].values, w) and not np.array_equal(c["x_dot"].values, a["x_dot"].values)
+
+
+def test_disturbances_reach_the_plant_and_lateral_air_needs_six_dof():
+    cfg = C.validate(GUSTY)
+    wind = R.wind_of(cfg)
+    assert wind.turbulence.seed == 7 and wind.gusts[0].amplitude_m_s == (-0.1, 0.0, 0.0)
+    plant = R.build(C.validate({**GUSTY, "sensors": {"kind": "ideal"}}))[1]
+    t = np.linspace(0.0, 100.0, 11)
+    assert np.array_equal(plant.air.velocity(t), wind.velocity(t))
+    with pytest.raises(C.ConfigError, match=r"disturbances\.gusts\.0\.direction\.1.*six_dof"):
+        C.validate({**GUSTY, "disturbances": {"gusts": [{"start_ms": 0.0, "duration_ms": 5.0, "peak_m_s": 0.1,
+                                                         "direction": [0.0, 1.0, 0.0]}]}})
+    six = C.validate({**GUSTY, "plant": {"six_dof": True},
+                      "disturbances": {"turbulence": {"intensity_m_s": [0.0, 0.02, 0.0], "correlation_time_ms": 30.0}}})
+    assert R.build(six)[1].air.turbulence is not None
 
 
 def test_interrupted_write_keeps_the_old_file_and_leaves_no_partial(tmp_path, monkeypatch):

@@ -200,9 +200,11 @@ def _strip(R, span_sign, hinge, w_rel, dw_rel, v_B, om_B, r, c, dr, rho, coef_id
     return px, py, pz, Lx, Ly, Lz, Dx, Dy, Dz, Rx, Ry, Rz, Ax, Ay, Az
 
 
-#: fast-math flags for the strip reduction: reassociation lets LLVM vectorise the loop over strips;
-#: no 'nnan'/'ninf', so non-finite inputs still propagate (and are caught by the integrator).
-FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
+#: no fast-math: with {"reassoc", "contract", "arcp", "nsz"} LLVM vectorised the strip loop (4 % faster),
+#: but then the rounding depended on how the kernel was compiled (inlined into a fresh caller, or the
+#: caller loaded from numba's cache): two processes running the same config differed in the last bit.
+#: IEEE semantics make results bit-identical whatever the compile path (tests/test_sweep.py).
+FASTMATH = False
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)

@@ -147,7 +147,7 @@ class GustConfig(_Section):
     duration_ms: Finite = Field(..., gt=0.0, le=100000.0)
     peak_m_s: Finite = Field(..., ge=-2.0, le=2.0)
     direction: Vec3 = (-1.0, 0.0, 0.0)
-    shape: Literal["1-cosine"] = "1-cosine"
+    shape: Literal["1-cosine", "square"] = "1-cosine"
 
     @field_validator("direction")
     @classmethod
@@ -219,6 +219,16 @@ class ExperimentConfig(_Section):
         if self.sensors.kind == "vision":
             sc = self.scene.build()
             sc.check_pose((0.0, 0.0, self.plant.start_height_mm))
+        if not self.plant.six_dof:
+            d = self.disturbances
+            lateral = ([("disturbances.wind_m_s.1", d.wind_m_s[1])]
+                       + [(f"disturbances.gusts.{i}.direction.1", g.direction[1]) for i, g in enumerate(d.gusts)]
+                       + ([("disturbances.turbulence.intensity_m_s.1", d.turbulence.intensity_m_s[1])]
+                          if d.turbulence is not None else []))
+            bad = [name for name, v in lateral if v != 0.0]
+            if bad:
+                raise ValueError(f"{', '.join(bad)}: a lateral (y) air motion needs plant.six_dof = true (the x-z "
+                                 "plane would drop its side force)")
         if self.analysis.settle_ms >= self.duration_ms:
             raise ValueError(f"analysis.settle_ms={self.analysis.settle_ms:g} leaves nothing of the run "
                              f"(duration_ms={self.duration_ms:g}) to measure the tracking on")

@@ -16,7 +16,9 @@ setting whose error after 20 wingbeats is below 1 um and 1e-3 rad.
 
 Within a step, the wing motion and the factored mass matrix depend on time
 only, so they are computed once per distinct instant (t, t + dt/2, t + dt) and
-shared by RK4's stages; a step's end is the next step's start.
+shared by RK4's stages; a step's end is the next step's start. So is the
+air's velocity (guf.disturbances: steady wind, gusts, turbulence), read from
+the packed wind array at the same instants; a steady wind is read once.
 
 ``advance`` is one compiled call that runs many steps at a fixed command and
 records the state and the forces at each step; it stops early and reports why
@@ -45,6 +47,7 @@ from guf.dynamics import (
     quat_to_matrix_nb,
     wing_cgs,
 )
+from guf.disturbances import Wind, is_steady_packed, wind_at
 from guf.errors import GufError
 from guf.kinematics import wing_poses
 from guf.model import FlyModel
@@ -97,7 +100,8 @@ def _geometry(t, phase, cmd, prm, longitudinal, G):
 
 @njit(cache=True)
 def _deriv(y, G, prm, wind_W, longitudinal, dy, rec, wk):
-    """dy/dt of the body state y (13,) at the instant of geometry G, with aerodynamics.
+    """dy/dt of the body state y (13,) at the instant of geometry G, with aerodynamics; wind_W (3,)
+    is the air's world-frame velocity at that instant.
 
     Fills rec[REC_F:] with forces and angles if rec.size > 0.
     """
@@ -162,8 +166,9 @@ def _check(y):
 def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, records):
     """Run n_steps fixed steps of dt (ms) at the command cmd (7,) from (y (13,), t, phase).
 
-    Updates y in place; records (n_steps, REC_SIZE) receives, if it has rows,
-    the state and forces at the start of each step. Returns (t, phase,
+    wind_W: the packed wind (guf.disturbances.Wind.packed), read at each stage's
+    time (t, t + dt/2, t + dt). Updates y in place; records (n_steps, REC_SIZE)
+    receives, if it has rows, the state and forces at the start of each step. Returns (t, phase,
     steps_done, status); status 0 is ok, else a key of STATUS (the run stopped
     after the step that diverged).
     """
@@ -180,6 +185,15 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
     Gm = _geometry_ws()
     G1 = _geometry_ws()
     _geometry(t, phase, cmd, prm, longitudinal, G0)
+    # the air's velocity at the step's start (w0), middle (wm) and end (w1); a steady wind once for all
+    steady = is_steady_packed(wind_W)
+    w0 = np.empty(3)
+    wm = np.empty(3)
+    w1 = np.empty(3)
+    wind_at(wind_W, t, w0)
+    for k in range(3):
+        wm[k] = w0[k]
+        w1[k] = w0[k]
     rec_on = records.shape[0] > 0
     for s in range(n_steps):
         if rec_on:
@@ -188,31 +202,36 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
             row[REC_PHASE] = phase
             for k in range(n):
                 row[REC_Y + k] = y[k]
-            _deriv(y, G0, prm, wind_W, longitudinal, k1, row, wk)
+            _deriv(y, G0, prm, w0, longitudinal, k1, row, wk)
         else:
-            _deriv(y, G0, prm, wind_W, longitudinal, k1, empty, wk)
+            _deriv(y, G0, prm, w0, longitudinal, k1, empty, wk)
         if method == 1:
             for k in range(n):
                 y[k] += dt * k1[k]
         elif method == 2:
             _geometry(t + dt, phase + dt * f, cmd, prm, longitudinal, G1)
+            if not steady:
+                wind_at(wind_W, t + dt, w1)
             for k in range(n):
                 yt[k] = y[k] + dt * k1[k]
-            _deriv(yt, G1, prm, wind_W, longitudinal, k2, empty, wk)
+            _deriv(yt, G1, prm, w1, longitudinal, k2, empty, wk)
             for k in range(n):
                 y[k] += 0.5 * dt * (k1[k] + k2[k])
         else:
             _geometry(t + 0.5 * dt, phase + 0.5 * dt * f, cmd, prm, longitudinal, Gm)
             _geometry(t + dt, phase + dt * f, cmd, prm, longitudinal, G1)
+            if not steady:
+                wind_at(wind_W, t + 0.5 * dt, wm)
+                wind_at(wind_W, t + dt, w1)
             for k in range(n):
                 yt[k] = y[k] + 0.5 * dt * k1[k]
-            _deriv(yt, Gm, prm, wind_W, longitudinal, k2, empty, wk)
+            _deriv(yt, Gm, prm, wm, longitudinal, k2, empty, wk)
             for k in range(n):
                 yt[k] = y[k] + 0.5 * dt * k2[k]
-            _deriv(yt, Gm, prm, wind_W, longitudinal, k3, empty, wk)
+            _deriv(yt, Gm, prm, wm, longitudinal, k3, empty, wk)
             for k in range(n):
                 yt[k] = y[k] + dt * k3[k]
-            _deriv(yt, G1, prm, wind_W, longitudinal, k4, empty, wk)
+            _deriv(yt, G1, prm, w1, longitudinal, k4, empty, wk)
             for k in range(n):
                 y[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
         qn = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2 + y[6] ** 2)
@@ -231,8 +250,11 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
         phase += f * dt
         if method == 1:
             _geometry(t, phase, cmd, prm, longitudinal, G0)
+            if not steady:
+                wind_at(wind_W, t, w0)
         else:
             G0, G1 = G1, G0
+            w0, w1 = w1, w0
         st = _check(y)
         if st != 0:
             return t, phase, s + 1, st
@@ -277,14 +299,37 @@ def initial_state(position_mm=(0.0, 0.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0), pit
     return PlantState(y)
 
 
+def _combined_wind(wind_W, wind: Wind | None) -> Wind:
+    """The plant's air: ``wind`` with the steady part ``wind_W`` (GufError if both give one)."""
+    try:
+        w = np.asarray(wind_W, dtype=float)
+    except (TypeError, ValueError):
+        w = None
+    if w is None or w.shape != (3,) or not np.all(np.isfinite(w)):
+        raise GufError(f"FlyPlant.wind_W must be three finite numbers (m/s, world frame), got {wind_W!r}")
+    if wind is None:
+        return Wind(steady_m_s=tuple(w.tolist()))
+    if not isinstance(wind, Wind):
+        raise GufError(f"FlyPlant.wind must be a guf.disturbances.Wind or None, got {wind!r}")
+    if np.any(w != 0.0):
+        if any(v != 0.0 for v in wind.steady_m_s):
+            raise GufError(f"FlyPlant got a steady wind twice: wind_W={w.tolist()} and "
+                           f"wind.steady_m_s={list(wind.steady_m_s)}; give it in one of them")
+        return Wind(steady_m_s=tuple(w.tolist()), gusts=wind.gusts, turbulence=wind.turbulence)
+    return wind
+
+
 @dataclass
 class FlyPlant:
     """The flapping fly as a plant: parameters and integrator settings, no state.
 
     ``step`` advances a :class:`PlantState` under a held wing command.
     ``ramp``: apply fmech's start-up ramp from t = 0 (otherwise the wings flap
-    steadily from the first step). ``wind_W``: steady wind in the world frame
-    (mm/ms), felt by the aerodynamics only.
+    steadily from the first step). ``wind``: the air's motion
+    (:class:`guf.disturbances.Wind`: steady wind, gusts, turbulence), felt by
+    the aerodynamics only; ``wind_W``: a steady wind in the world frame (mm/ms),
+    kept as shorthand for ``Wind(steady_m_s=wind_W)`` (give a steady wind in one
+    of the two, not both). ``air`` is the combined :class:`Wind`.
     """
 
     model: FlyModel = field(default_factory=FlyModel)
@@ -295,6 +340,7 @@ class FlyPlant:
     gravity: bool = True
     aerodynamics: bool = True
     wind_W: tuple = (0.0, 0.0, 0.0)
+    wind: Wind | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -305,7 +351,11 @@ class FlyPlant:
         if not self.ramp:
             prm[8] = 0.0
         self._prm = tuple(prm)
-        self._wind = np.asarray(self.wind_W, dtype=float)
+        self.air = _combined_wind(self.wind_W, self.wind)
+        if self.longitudinal and self.air.lateral():
+            raise GufError(f"a longitudinal plant (held in the x-z plane) needs a wind without a y component; "
+                           f"FlyPlant.wind has {self.air.lateral()}")
+        self._wind = self.air.packed()
 
     def check_state(self, state: PlantState) -> None:
         y = state.y
@@ -337,7 +387,7 @@ class FlyPlant:
 
 @njit(cache=True)
 def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
-    """Fill one record row (REC_SIZE,) for the state (y, t, phase) without stepping."""
+    """Fill one record row (REC_SIZE,) for the state (y, t, phase) without stepping (wind_W packed)."""
     row[REC_T] = t
     row[REC_PHASE] = phase
     for k in range(13):
@@ -345,7 +395,9 @@ def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
     dy = np.empty(13)
     G = _geometry_ws()
     _geometry(t, phase, cmd, prm, longitudinal, G)
-    _deriv(y, G, prm, wind_W, longitudinal, dy, row, _workspace())
+    w = np.empty(3)
+    wind_at(wind_W, t, w)
+    _deriv(y, G, prm, w, longitudinal, dy, row, _workspace())
 
 
 def record_row(plant: FlyPlant, state: PlantState, command) -> np.ndarray:

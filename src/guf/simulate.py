@@ -103,11 +103,13 @@ def fly(plant: FlyPlant, command: WingCommand, duration_ms: float, state: PlantS
     attrs = {
         "status": STATUS[status],
         "status_message": msg,
+        "wind": json.dumps(plant.air.to_dict()),
         "config": json.dumps({
             "model": plant.model.config(),
             "plant": {"longitudinal": plant.longitudinal, "steps_per_beat": plant.steps_per_beat,
                       "method": plant.method, "ramp": plant.ramp, "gravity": plant.gravity,
-                      "aerodynamics": plant.aerodynamics, "wind_W_m_s": list(plant.wind_W)},
+                      "aerodynamics": plant.aerodynamics, "wind_W_m_s": list(plant.air.steady_m_s),
+                      "wind": plant.air.to_dict()},
             "command": asdict(command),
             "duration_ms": duration_ms,
         }, default=float),

@@ -297,6 +297,7 @@ class SweepResult:
     reused: int
     lost: list
     dataset: xr.Dataset | None
+    wall_time_s: dict = None
 
     def to_dict(self) -> dict:
         st = {}
@@ -305,7 +306,7 @@ class SweepResult:
                 st[str(s)] = st.get(str(s), 0) + 1
         return {"runs": len(self.plan.runs), "distinct_runs": len({r.key for r in self.plan.runs}),
                 "computed": self.computed, "reused": self.reused, "lost": self.lost, "status": st,
-                "out": str(self.out)}
+                "out": str(self.out), "wall_time_s": self.wall_time_s or {}}
 
 
 def run_sweep(spec: SweepSpec, out, folder: Path | None = None, workers: int = 2, scheduler: str | None = None,
@@ -365,9 +366,15 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
     by_key = {r.key: r for r in p.runs}
     lost = []
     computed = 0
+    import time as _time
+
+    clock = {}
     if todo:
         log(f"sweep {spec.name!r}: {len(keys)} runs, {len(done)} already done, computing {len(todo)}")
+        c0 = _time.perf_counter()
         client, cluster = _client(scheduler, workers, threads_per_worker)
+        clock["cluster_start_s"] = _time.perf_counter() - c0
+        c0 = _time.perf_counter()
         try:
             from distributed import as_completed
 
@@ -399,6 +406,7 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
                     fut.release()
                     bar.update(1)
         finally:
+            clock["runs_s"] = _time.perf_counter() - c0
             client.close()
             if cluster is not None:
                 cluster.close()
@@ -412,7 +420,7 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
             plot(ds, out / "sweep.png")
         except Exception as e:  # noqa: BLE001 - a plot must not lose the data
             log(f"no sweep plot: {e}")
-    res = SweepResult(p, out, computed, len(done), lost, ds)
+    res = SweepResult(p, out, computed, len(done), lost, ds, clock)
     atomic_write_json(out / "summary.json", res.to_dict())
     return res
 

@@ -100,9 +100,8 @@ def build(cfg: ExperimentConfig):
     ref = StepReference(r.speed_m_s, r.step_at_ms, r.before_m_s, r.smoothing_ms)
     p = cfg.plant
     model = FlyModel(aero=Aero(n_strips=p.strips, coefficients=p.coefficients))
-    wind = wind_of(cfg)
     plant = FlyPlant(model=model, longitudinal=not p.six_dof, steps_per_beat=p.steps_per_beat, method=p.method,
-                     **({"wind": wind} if wind is not None else {}))
+                     wind=wind_of(cfg))
     v0 = p.initial_velocity_m_s
     if not p.six_dof:
         v0 = (v0[0], 0.0, v0[2])
@@ -169,8 +168,8 @@ def to_dataset(cfg: ExperimentConfig, res, summary: dict, status: str, plant) ->
     # the control periods' nominal start times k Ts (the plant's clock sums its steps and agrees to ~1e-11 ms)
     t = np.arange(res.t.size) * cfg.controller.control_dt_ms
     wind = np.zeros((t.size, 3))
-    if getattr(plant, "wind", None) is not None:
-        wind = np.asarray(plant.wind.velocity(t), float).reshape(t.size, 3)
+    if getattr(plant, "air", None) is not None:
+        wind = np.asarray(plant.air.velocity(t), float).reshape(t.size, 3)
     v = {
         "x_dot_set_point": ("time", res.x_des, {"units": "m/s", "long_name": "forward speed set point (shaped)"}),
         "x_dot": ("time", res.state[:, 0], {"units": "m/s", "long_name": "forward ground speed"}),
