@@ -438,8 +438,9 @@ def main(argv: Optional[list[str]] = None) -> None:
         rv = app.main(args=argv, prog_name="guf", standalone_mode=False)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
-    except click.exceptions.Abort:
-        click.echo("guf: aborted", err=True)
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        click.echo("guf: interrupted (result files are written whole or not at all; a sweep resumes when rerun)",
+                   err=True)
         sys.exit(130)
     except click.ClickException as e:
         click.echo(f"guf: error: {e.format_message()}", err=True)

@@ -528,19 +528,41 @@ def plot(ds: xr.Dataset, path, var: str = "tracking_rms_m_s") -> None:
     a = ax[0, 0]
     bad = ds["status"] != "ok"
     if len(dims) == 2 and "draw" not in dims:
+        plt_close = fig
+        fig, ax = figure(1, 2, width=9.5, height=3.8)
+        import matplotlib.pyplot as plt
+
+        plt.close(plt_close)
+        a = ax[0, 0]
         x, y = ds[dims[1]].values, ds[dims[0]].values
-        m = a.pcolormesh(np.arange(x.size), np.arange(y.size), v.values, shading="nearest", cmap="viridis")
+        vals = v.values
+        m = a.pcolormesh(np.arange(x.size), np.arange(y.size), vals, shading="nearest", cmap="viridis")
         fig.colorbar(m, ax=a, label=f"{var} ({v.attrs.get('units', '')})")
-        for (i, j) in zip(*np.nonzero(bad.values)):
-            a.text(j, i, "×", ha="center", va="center", color="r")
+        a.grid(False)
+        lo, hi = np.nanmin(vals), np.nanmax(vals)
         for i in range(y.size):
             for j in range(x.size):
-                if np.isfinite(v.values[i, j]):
-                    a.text(j, i, f"{v.values[i, j]:.3f}", ha="center", va="center", fontsize=6, color="w")
-        a.set_xticks(np.arange(x.size), [f"{t:g}" if isinstance(t, (float, int, np.number)) else str(t) for t in x])
-        a.set_yticks(np.arange(y.size), [f"{t:g}" if isinstance(t, (float, int, np.number)) else str(t) for t in y])
+                if bad.values[i, j]:
+                    a.text(j, i, str(ds["status"].values[i, j]), ha="center", va="center", color="r", fontsize=6)
+                elif np.isfinite(vals[i, j]):
+                    light = hi > lo and (vals[i, j] - lo) / (hi - lo) > 0.6
+                    a.text(j, i, f"{vals[i, j]:.3f}", ha="center", va="center", fontsize=6,
+                           color="k" if light else "w")
+        lab = lambda t: f"{t:g}" if isinstance(t, (float, int, np.number)) else str(t)  # noqa: E731
+        a.set_xticks(np.arange(x.size), [lab(t) for t in x])
+        a.set_yticks(np.arange(y.size), [lab(t) for t in y])
         a.set_xlabel(dims[1])
         a.set_ylabel(dims[0])
+        b_ = ax[0, 1]
+        numeric = np.asarray(x).dtype.kind in "fiu"
+        for i in range(y.size):
+            b_.plot(x if numeric else np.arange(x.size), vals[i], "o-", ms=3, label=f"{dims[0]} = {lab(y[i])}")
+        b_.set_xlabel(dims[1])
+        b_.set_ylabel(f"{var} ({v.attrs.get('units', '')})")
+        b_.legend(fontsize=6)
+        fig.suptitle(ds.attrs.get("title", ""), fontsize=9)
+        save(fig, path)
+        return
     elif len(dims) == 1 and dims[0] != "draw":
         a.plot(ds[dims[0]].values, v.values, "o-")
         a.plot(ds[dims[0]].values[bad.values], v.values[bad.values], "rx")
