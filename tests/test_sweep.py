@@ -226,3 +226,21 @@ def test_a_second_driver_on_the_same_folder_is_refused(tmp_path):
         with pytest.raises(S.SweepError, match="another guf sweep"):
             with S._driver_lock(out):
                 pass
+
+
+def test_an_existing_cluster_by_its_scheduler_address(tmp_path, warm):
+    """--scheduler ADDRESS: the sweep runs on a cluster it did not start, and leaves it running."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    spec = _spec(SHORT + '[grid]\n"reference.speed_m_s" = [0.1, 0.2]\n', duration=30.0, settle=10.0)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster:
+        res = S.run_sweep(spec, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
+                          log=lambda m: None)
+        assert not res.lost and res.computed == 2 and "cluster_start_s" in res.wall_time_s
+        with Client(cluster.scheduler_address) as c:  # still up
+            assert len(c.scheduler_info()["workers"]) == 1
+    with pytest.raises(S.SweepError, match="cannot reach the Dask scheduler"):
+        S.run_sweep(spec, tmp_path / "out2", scheduler="tcp://127.0.0.1:9", progress=False, log=lambda m: None)

@@ -432,7 +432,7 @@ def _client(scheduler: str | None, workers: int, threads_per_worker: int):
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="20s"), None
+            return Client(scheduler, timeout="10s"), None
         except OSError as e:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler!r}: {e}") from None
     if workers < 1:
