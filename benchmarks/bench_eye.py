@@ -1,7 +1,8 @@
 """Receptor frames per second: the 642-facet eye in the default corridor, one core.
 
 Measured inside compiled code (many frames in one kernel call) and from Python (Renderer.render per
-frame, pose check off). Prints one JSON record.
+frame, pose check off), for the default renderer (the corridor's planes: ring rule) and for the opt-in
+stripe-exact method (Renderer.of(..., method="stripe")), in the same run. Prints one JSON record.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_eye.py
     python benchmarks/bench_eye.py --accuracy   # the accuracy tables of docs/vision.md (a few minutes)
@@ -18,6 +19,7 @@ import numpy as np  # noqa: E402
 
 from guf.vision.eye import Eye  # noqa: E402
 from guf.vision.render import Renderer, cast_rays_reference, offset_directions, render_fine, render_frames_kernel  # noqa: E402
+from guf.vision.render_stripe import render_stripe_frames_kernel  # noqa: E402
 from guf.vision.scene import arena, corridor  # noqa: E402
 
 #: corridor poses (mm) of the accuracy table: centre line at several heights, near a wall
@@ -37,21 +39,21 @@ def footprint_class(eye, scene_arrays, p, R, radius_sigma=3.0, n_rim=8):
 
 
 def accuracy(n_grid=301):
-    """Max error (% of the texture amplitude) against render_fine for the corridor poses, and against
-    the blurred-grating closed form in the arena."""
+    """Max error (% of the texture amplitude) against render_fine for the corridor poses (default and
+    stripe methods), and against the blurred-grating closed form in the arena."""
     eye = Eye.icosphere()
     I3 = np.eye(3)
     sc = corridor()
     A = sc.arrays()
-    r = Renderer.of(eye, sc)
     rows = []
     for p in ACCURACY_POSES:
         fine = render_fine(eye, A, p, I3, n_grid=n_grid)
-        e = np.abs(r.render(p, I3) - fine) / 0.5 * 100
         inner = footprint_class(eye, A, p, I3)
-        rows.append({"pose_mm": p, "all_pct": e.max(), "one_surface_pct": e[inner].max(),
-                     "edge_or_horizon_pct": e[~inner].max(), "n_edge_or_horizon": int((~inner).sum())})
-        print(json.dumps(rows[-1]))
+        for method in ("rings", "stripe"):
+            e = np.abs(Renderer.of(eye, sc, method=method).render(p, I3) - fine) / 0.5 * 100
+            rows.append({"pose_mm": p, "method": method, "all_pct": e.max(), "one_surface_pct": e[inner].max(),
+                         "edge_or_horizon_pct": e[~inner].max(), "n_edge_or_horizon": int((~inner).sum())})
+            print(json.dumps(rows[-1]))
     eq = np.nonzero(np.abs(eye.directions_E[:, 2]) < 1e-9)[0]
     az = np.arctan2(eye.directions_E[eq, 1], eye.directions_E[eq, 0])
     drho = math.radians(eye.acceptance_deg)
@@ -82,9 +84,16 @@ def main(n_frames=2000):
             r.render(P[i], R[i], check=False, out=o)
 
     best_p = min(_t(py) for _ in range(3)) / n_frames
+    rs = Renderer.of(eye, corridor(), method="stripe")
+    sargs = rs._stripe_args()
+    render_stripe_frames_kernel(eye.directions_E, R[:2], P[:2], *sargs, out[:2])
+    n_s = n_frames // 4
+    best_s = min(_t(lambda: render_stripe_frames_kernel(eye.directions_E, R[:n_s], P[:n_s], *sargs, out[:n_s]))
+                 for _ in range(3)) / n_s
     rec = {"benchmark": "eye_render", "scene": "corridor", "receptors": eye.n_receptors,
            "samples_per_receptor": int(W.size), "threads": int(os.environ["NUMBA_NUM_THREADS"]),
            "frames_per_s_compiled": 1.0 / best_k, "frames_per_s_python": 1.0 / best_p,
+           "frames_per_s_stripe_compiled": 1.0 / best_s,
            "target_frames_per_s": 5000}
     print(json.dumps(rec))
     return rec

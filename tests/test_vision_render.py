@@ -14,25 +14,50 @@ EYE = Eye.icosphere()
 I3 = np.eye(3)
 
 
+@pytest.mark.parametrize("method", ["rings", "stripe"])
 @pytest.mark.parametrize("scene, p", [(corridor(), (0, 5, 50)), (corridor(ceiling_height_mm=120), (3, -20, 30)),
-                                      (arena(), (10, -20, 40)), (noise_corridor(seed=1), (0, 0, 25))])
-def test_numba_matches_numpy_reference(scene, p):
-    r = Renderer.of(EYE, scene)
+                                      (arena(), (10, -20, 40)), (noise_corridor(seed=1), (0, 0, 25)),
+                                      (arena(stripes="horizontal", ceiling_height_mm=90.0), (20, 10, 30))])
+def test_numba_matches_numpy_reference(scene, p, method):
+    """Both compiled kernels (ring rule; stripe-exact, guf.vision.render_stripe) against their numpy twins."""
+    r = Renderer.of(EYE, scene, method=method)
     R = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
     # 1e-12 of the texture's total amplitude (64 noise components sum their last-bit differences)
     scale = max(1.0, max(s.texture.amplitude for s in scene.surfaces))
     assert np.max(np.abs(r.render(p, R) - r.render_reference(p, R))) <= 1e-12 * scale
 
 
-def test_blurred_grating_closed_form():
-    """Receptors on the equator at the centre of an arena with n vertical cycles: the luminance is a
-    sinusoid of azimuth of angular wavelength 2 pi / n, blurred by exp(-pi^2 drho^2 / (4 ln2 lambda^2))."""
+def _grating_error(n):
+    """Max error / amplitude of the equator receptors at the centre of an arena with n vertical cycles
+    against the closed form exp(-pi^2 drho^2 / (4 ln2 lambda^2)) cos(n azimuth), lambda = 2 pi / n."""
     eq = np.nonzero(np.abs(EYE.directions_E[:, 2]) < 1e-9)[0]
     assert eq.size >= 20
     drho = math.radians(EYE.acceptance_deg)
+    sc = arena(radius_mm=200.0, n_cycles=n, contrast=1.0)
+    v = Renderer.of(EYE, sc).render((0, 0, 100.0), I3)[eq]
+    az = np.arctan2(EYE.directions_E[eq, 1], EYE.directions_E[eq, 0])
+    lam = 2 * math.pi / n
+    expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * lam**2)) * np.cos(n * az)
+    return np.max(np.abs(v - expect)) / 0.5
+
+
+@pytest.mark.parametrize("n", [6, 12, 18, 24, 36])
+def test_requirement_half_percent_blurred_grating(n):
+    """Issue requirement: the blurred-grating closed form within 0.5 % of the amplitude for lambda = 60, 30,
+    20, 15 and 10 deg. The arena's vertical stripes are rendered by the stripe-exact method (the luminance
+    depends on azimuth only; measured 1.4e-7 at 10 deg, docs/vision.md)."""
+    assert _grating_error(n) <= 0.005
+
+
+def test_blurred_grating_closed_form_ring_rule():
+    """The ring rule alone (plane textures' default) on the same gratings, with its measured tolerances."""
+    eq = np.nonzero(np.abs(EYE.directions_E[:, 2]) < 1e-9)[0]
+    drho = math.radians(EYE.acceptance_deg)
+    from guf.vision.render import Sampling
     for n, tol in ((6, 0.005), (12, 0.005), (18, 0.0075), (24, 0.015)):
         sc = arena(radius_mm=200.0, n_cycles=n, contrast=1.0)
-        v = Renderer.of(EYE, sc).render((0, 0, 100.0), I3)[eq]
+        A = sc.arrays()
+        v = Renderer(EYE, sc, Sampling.of(EYE), A, "rings", A).render((0, 0, 100.0), I3)[eq]  # no stripe part
         az = np.arctan2(EYE.directions_E[eq, 1], EYE.directions_E[eq, 0])
         lam = 2 * math.pi / n
         expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * lam**2)) * np.cos(n * az)
@@ -40,13 +65,30 @@ def test_blurred_grating_closed_form():
         assert np.max(np.abs(v - expect)) / 0.5 <= tol, n
 
 
-def _floor_case(h_mm, min_depression_deg, every=4, n_grid=401):
+def _floor_case(h_mm, min_depression_deg, every=4, n_grid=401, method="rings"):
     sc = floor(20.0)
     d = EYE.directions_E
     sel = np.nonzero(d[:, 2] < -math.sin(math.radians(min_depression_deg)))[0][::every]
     fine = render_fine(EYE, sc.arrays(), (0, 0, h_mm), I3, sel, n_grid=n_grid)
-    v = Renderer.of(EYE, sc).render((0, 0, h_mm), I3)[sel]
+    v = Renderer.of(EYE, sc, method=method).render((0, 0, h_mm), I3)[sel]
     return np.max(np.abs(v - fine)) / 0.5
+
+
+def _corridor_case(p, receptors, n_grid=201, method="rings"):
+    sc = corridor()
+    fine = render_fine(EYE, sc.arrays(), p, I3, receptors, n_grid=n_grid)
+    v = Renderer.of(EYE, sc, method=method).render(p, I3)[receptors]
+    return np.max(np.abs(v - fine)) / 0.5
+
+
+def _nearest(*dirs):
+    return np.array([int(np.argmax(EYE.directions_E @ (np.array(v) / np.linalg.norm(v)))) for v in dirs])
+
+
+#: corridor receptors whose acceptance crosses the floor-wall edge (fly at (0, 0, 20): edge 21.8 deg down
+#: sideways) and receptors within 7 deg of the floor's horizon along the corridor
+EDGE_RECEPTORS = _nearest((-0.24, 0.89, -0.39), (0.0, 0.69, -0.72), (0.31, -0.92, -0.25), (0.52, -0.79, -0.33))
+HORIZON_RECEPTORS = _nearest((-0.96, 0.27, 0.0), (-0.96, 0.13, -0.23), (0.99, 0.0, -0.12), (-0.99, 0.0, -0.15))
 
 
 def test_fine_reference_converges_near_horizon_and_edges():
@@ -87,21 +129,41 @@ def test_against_finely_sampled_reference(h_mm, depression_deg, tol):
     assert _floor_case(h_mm, depression_deg, every=8 if fast else 4, n_grid=201 if fast else 401) <= tol
 
 
-@pytest.mark.xfail(strict=True, reason="issue requirement (0.5 % of the contrast) not met by the current "
-                                       "renderer at oblique/grazing views and edges; docs/vision.md")
+@pytest.mark.xfail(strict=True, reason="issue requirement (0.5 % of the contrast) not met by the default "
+                                       "(ring-rule) plane rendering at oblique views: measured 1.6 %; the opt-in "
+                                       "stripe method meets it (0.30 %, test below) but is 4.6x slower (450 vs 2090 frames/s); docs/vision.md")
 def test_requirement_half_percent_oblique_views():
     assert _floor_case(20.0, 20.0, every=8, n_grid=201) <= 0.005
 
 
-@pytest.mark.xfail(strict=True, reason="issue requirement (0.5 % for lambda >= 10 deg) not met: 2.5 % at 10 deg")
-def test_requirement_half_percent_blurred_grating_10deg():
-    eq = np.nonzero(np.abs(EYE.directions_E[:, 2]) < 1e-9)[0]
-    drho = math.radians(EYE.acceptance_deg)
-    sc = arena(radius_mm=200.0, n_cycles=36, contrast=1.0)
-    v = Renderer.of(EYE, sc).render((0, 0, 100.0), I3)[eq]
-    az = np.arctan2(EYE.directions_E[eq, 1], EYE.directions_E[eq, 0])
-    expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * (2 * math.pi / 36) ** 2)) * np.cos(36 * az)
-    assert np.max(np.abs(v - expect)) / 0.5 <= 0.005
+@pytest.mark.xfail(strict=True, reason="issue requirement not met at the floor-wall edge: default 7.4 % at these "
+                                       "receptors (4-10 % over the corridor poses); the stripe method 0.34 % here but "
+                                       "0.5-1.05 % at other heights; docs/vision.md")
+def test_requirement_half_percent_floor_wall_edge():
+    assert _corridor_case((0, 0, 20), EDGE_RECEPTORS) <= 0.005
+
+
+@pytest.mark.xfail(strict=True, reason="issue requirement not met near horizons and stripe vanishing points: "
+                                       "default 4.7 % at these receptors (3-10 % over the poses); the stripe method "
+                                       "0.55 % here, up to 10 % at a vanishing point next to a wall; docs/vision.md")
+def test_requirement_half_percent_horizon():
+    assert _corridor_case((0, 0, 20), HORIZON_RECEPTORS) <= 0.005
+
+
+@pytest.mark.parametrize("h_mm, depression_deg, tol", [
+    (20.0, 20.0, 0.005), pytest.param(10.0, 20.0, 0.005, marks=pytest.mark.slow),
+    pytest.param(50.0, 20.0, 0.005, marks=pytest.mark.slow), pytest.param(200.0, 20.0, 0.005, marks=pytest.mark.slow),
+    pytest.param(10.0, 45.0, 0.005, marks=pytest.mark.slow)])
+def test_stripe_method_half_percent_one_surface(h_mm, depression_deg, tol):
+    """The opt-in stripe-exact method on one surface meets the 0.5 % bound at oblique views
+    (measured 0.30 % at h = 20 mm, > 20 deg; 0.13 / 0.16 / 0.013 % at h = 10 / 50 / 200 mm)."""
+    assert _floor_case(h_mm, depression_deg, every=8, n_grid=201, method="stripe") <= tol
+
+
+def test_stripe_method_edges_at_20mm():
+    """The stripe method at these floor-wall edge receptors, fly at 20 mm: measured 0.34 %. (Not the
+    requirement: over all edge receptors and heights it reaches 1.05 %, docs/vision.md.)"""
+    assert _corridor_case((0, 0, 20), EDGE_RECEPTORS, method="stripe") <= 0.005
 
 
 def test_distant_texture_fades_to_grey():

@@ -27,6 +27,12 @@ sigma1^2 + sigma2^2 = sigma^2 (exact for Gaussians in the tangent plane):
 
 The footprint grows with distance and obliquity, so distant texture fades to
 the surface's mean luminance (grey) without aliasing, as in the paper's Fig. 4.
+
+Components whose luminance depends on one angle only are better integrated along their
+stripes (guf.vision.render_stripe): :class:`Renderer` renders a cylinder's vertical stripes
+that way by default, and every plane component as well with ``method="stripe"`` (more
+accurate on one surface and at edges, slower; docs/vision.md); everything else (means, the
+other components) by the ring rule above. The two parts are summed.
 """
 
 from __future__ import annotations
@@ -383,28 +389,91 @@ def render_frames_kernel(dirs_E, weights, s2, R_WE, p_W, kind, geom, mean, cstar
     return out
 
 
+#: the renderer's method, part of cached calibrations' keys (guf.vision.calibrate)
+METHOD_TAG = "rings-v1+stripe-v1"
+METHODS = ("rings", "stripe")
+
+
+def split_components(sc: SceneArrays, stripe_mask: np.ndarray) -> tuple[SceneArrays, SceneArrays]:
+    """(rest, stripe): the scene without the masked components, and the masked components alone on surfaces
+    whose mean luminance is the background (so that rendering it adds texture only)."""
+    keep, take, s_keep, s_take = [], [], [0], [0]
+    for i in range(sc.kind.size):
+        rows = np.arange(sc.comp_start[i], sc.comp_start[i + 1])
+        keep += list(rows[~stripe_mask[rows]])
+        take += list(rows[stripe_mask[rows]])
+        s_keep.append(len(keep))
+        s_take.append(len(take))
+    rest = SceneArrays(sc.kind, sc.geom, sc.mean, np.array(s_keep, np.int64),
+                       np.ascontiguousarray(sc.comp[keep].reshape(-1, 4)), sc.background)
+    stripe = SceneArrays(sc.kind, sc.geom, np.full(sc.kind.size, sc.background), np.array(s_take, np.int64),
+                         np.ascontiguousarray(sc.comp[take].reshape(-1, 4)), sc.background)
+    return rest, stripe
+
+
+def stripe_components(sc: SceneArrays, method: str) -> np.ndarray:
+    """Components rendered by the stripe-exact method (guf.vision.render_stripe): a cylinder's vertical
+    stripes always; with method="stripe" also every plane component."""
+    mask = np.zeros(sc.comp.shape[0], bool)
+    for i in range(sc.kind.size):
+        rows = slice(sc.comp_start[i], sc.comp_start[i + 1])
+        if sc.kind[i] == KIND_CYLINDER:
+            mask[rows] = sc.comp[rows, 1] == 0.0
+        elif method == "stripe":
+            mask[rows] = True
+    return mask
+
+
 @dataclass(frozen=True, eq=False)
 class Renderer:
     """Receptor renderer of one eye in one scene (parameters only: sampling and flattened scene).
 
     ``render(p_W_mm, R_WE)`` returns the receptor values (n,) for the eye at p_W_mm (3,) mm (world)
     with eye-to-world rotation R_WE (3, 3); see guf.vision.eye.eye_rotation.
+
+    Two methods share the work: components rendered by the stripe-exact 1-D method
+    (guf.vision.render_stripe; a cylinder's vertical stripes by default, every plane and cylinder
+    vertical-stripe component with ``method="stripe"``) and the rest (means, plane textures by default)
+    by the ray-sampled ring rule above. ``arrays`` is the whole scene; ``ring_arrays`` and
+    ``stripe_arrays`` are its two parts (stripe_arrays None when the stripe method has nothing to do).
     """
 
     eye: Eye
     scene: Scene
     sampling: Sampling
     arrays: SceneArrays
+    method: str = "rings"
+    ring_arrays: SceneArrays | None = None
+    stripe_arrays: SceneArrays | None = None
+    stripe_rules: object = None
+    stripe_pairs: np.ndarray | None = None
 
     @classmethod
     def of(cls, eye: Eye, scene: Scene, rings=DEFAULT_RINGS,
-           prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION) -> "Renderer":
-        return cls(eye, scene, Sampling.of(eye, rings, prefilter_fraction), scene.arrays())
+           prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION, method: str = "rings") -> "Renderer":
+        if method not in METHODS:
+            raise GufError(f"unknown render method {method!r}: choose one of {', '.join(METHODS)}")
+        from guf.vision import render_stripe as rs
+
+        a = scene.arrays()
+        rest, stripe = split_components(a, stripe_components(a, method))
+        if stripe.comp.shape[0] == 0:
+            stripe, rules, pairs = None, None, None
+        else:
+            rules, pairs = rs.StripeRules.of(eye.sigma_rad), rs._pairs(stripe)
+        return cls(eye, scene, Sampling.of(eye, rings, prefilter_fraction), a, method, rest, stripe, rules, pairs)
 
     def _args(self):
-        a = self.arrays
+        a = self.ring_arrays
         s = self.sampling
         return (s.dirs_E, s.weights, s.sigma2_rad**2), (a.kind, a.geom, a.mean, a.comp_start, a.comp, a.background)
+
+    def _stripe_args(self):
+        from guf.vision import render_stripe as rs
+
+        a, r = self.stripe_arrays, self.stripe_rules
+        return ((a.kind, a.geom, a.mean, a.comp_start, a.comp, a.background, self.stripe_pairs)
+                + tuple(r.coarse) + tuple(r.dense) + (r.sigma, rs.HARD_RATIO, rs.EDGE_DENSE, rs._FL, rs._FA))
 
     def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
         p = np.ascontiguousarray(p_W_mm, dtype=float)
@@ -413,7 +482,20 @@ class Renderer:
         R = np.ascontiguousarray(R_WE, dtype=float)
         out = np.empty(self.eye.n_receptors) if out is None else out
         (D, W, s2), sc = self._args()
-        return render_kernel(D, W, s2, R, p, *sc, out)
+        render_kernel(D, W, s2, R, p, *sc, out)
+        if self.stripe_arrays is not None:
+            from guf.vision import render_stripe as rs
+
+            extra = rs.render_stripe_kernel(self.eye.directions_E, R, p, *self._stripe_args(),
+                                            np.empty(self.eye.n_receptors))
+            out += extra - self.stripe_arrays.background
+        return out
 
     def render_reference(self, p_W_mm, R_WE) -> np.ndarray:
-        return render_reference(self.sampling, self.arrays, p_W_mm, R_WE)
+        v = render_reference(self.sampling, self.ring_arrays, p_W_mm, R_WE)
+        if self.stripe_arrays is not None:
+            from guf.vision import render_stripe as rs
+
+            v = v + rs.render_stripe_reference(self.stripe_rules, self.eye.directions_E, self.stripe_arrays,
+                                               p_W_mm, R_WE) - self.stripe_arrays.background
+        return v
