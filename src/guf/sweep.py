@@ -415,6 +415,10 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
     ds = None
     if not lost:
         ds = combine(p, out)
+        mixed = sorted(set(ds["run_guf_version"].values.ravel()))
+        if mixed != [__version__]:
+            log(f"note: the runs were computed by guf {', '.join(mixed)} (this is {__version__}); "
+                "variable run_guf_version says which")
         atomic_write_netcdf(out / "sweep.nc", ds)
         try:
             plot(ds, out / "sweep.png")
@@ -465,12 +469,14 @@ def combine(p: Plan, out: Path) -> xr.Dataset:
     status = np.empty(n, dtype=object)
     message = np.empty(n, dtype=object)
     keys = np.empty(n, dtype=object)
+    versions = np.empty(n, dtype=object)
     per_run = {}  # key -> (time, {series}) of the runs read so far
     for i, r in enumerate(p.runs):
         with xr.open_dataset(run_path(out, r.key), engine="netcdf4") as ds:
             status[i] = ds.attrs["status"]
             message[i] = ds.attrs.get("message", "")
             keys[i] = r.key
+            versions[i] = ds.attrs.get("guf_version", "unknown")
             for k in SUMMARY_UNITS:
                 if k in ds:
                     flat[k][i] = float(ds[k].values)
@@ -503,7 +509,9 @@ def combine(p: Plan, out: Path) -> xr.Dataset:
         data[k] = (dims, flat[k].reshape(shape), {"units": u})
     data["status"] = (dims, status.reshape(shape).astype(str), {"long_name": "ok | diverged | failed"})
     data["message"] = (dims, message.reshape(shape).astype(str))
-    data["run_key"] = (dims, keys.reshape(shape).astype(str), {"long_name": f"result file runs/<key>.nc"})
+    data["run_key"] = (dims, keys.reshape(shape).astype(str), {"long_name": "result file runs/<key>.nc"})
+    data["run_guf_version"] = (dims, versions.reshape(shape).astype(str),
+                               {"long_name": "guf version that computed the run (a resumed sweep may mix them)"})
     if series:
         coords["time"] = ("time", time, {"units": "ms"})
         with xr.open_dataset(run_path(out, p.runs[0].key), engine="netcdf4") as d0:
