@@ -78,3 +78,17 @@ def test_head_level_and_follow():
     assert np.allclose(eye_rotation(R_WB, "follow"), R_WB)
     with pytest.raises(GufError, match="head mode"):
         eye_rotation(R_WB, "tilt")
+
+
+def test_closed_loop_level_head_equals_eye_rotation():
+    """The vision loop's quaternion shortcut for the level head is eye_rotation(R_WB, 'level') bit for bit."""
+    from guf.closedloop import VisionSensors
+    from guf.conventions import quat_to_matrix
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        y = np.zeros(13)
+        y[3:7] = q
+        assert np.array_equal(VisionSensors._level(y), eye_rotation(quat_to_matrix(q), "level"))

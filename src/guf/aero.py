@@ -48,6 +48,10 @@ COEFFICIENT_SETS = ("fmech", "dickinson1999")
 _COEF_ID = {"fmech": 0, "dickinson1999": 1}
 
 
+#: the most blade elements per wing (the plant's work space is sized by it)
+MAX_STRIPS = 1000
+
+
 class AeroError(GufError):
     pass
 
@@ -71,8 +75,8 @@ class Aero:
     def __post_init__(self):
         if self.coefficients not in COEFFICIENT_SETS:
             raise AeroError(f"unknown coefficient set {self.coefficients!r}; choose one of {COEFFICIENT_SETS}")
-        if not (isinstance(self.n_strips, (int, np.integer)) and 1 <= self.n_strips <= 1000):
-            raise AeroError(f"n_strips must be an integer in [1, 1000], got {self.n_strips!r}")
+        if not (isinstance(self.n_strips, (int, np.integer)) and 1 <= self.n_strips <= MAX_STRIPS):
+            raise AeroError(f"n_strips must be an integer in [1, {MAX_STRIPS}], got {self.n_strips!r}")
 
     @property
     def coef_id(self) -> int:
@@ -233,9 +237,17 @@ def _translational_weights(coef_id, U2, Vc, k):
     return kl, -(kl * ca + q * cd) / U
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True)
 def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
                 F, M):
+    """:func:`wing_wrench_ws` with its work array allocated here."""
+    wing_wrench_ws(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+                   F, M, np.empty((2, r.shape[0])))
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def wing_wrench_ws(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
+                   F, M, wbuf):
     """Total aerodynamic force F (2,3) and moment about the body CG M (2,3), in B, per wing.
 
     R (2,3,3) R_BW; w_rel, dw_rel (2,3) wing angular velocity/acceleration relative
@@ -246,7 +258,7 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
     affine function of span: V_c(r) = A_c + r B with A_c the chordwise part of
     v_B + omega_B x hinge and B = (omega_B + w_rel) x s. Every strip force is
     then a combination of the fixed vectors c_hat, A_c, B and n with scalar
-    weights, so the loop over strips is a short scalar reduction.
+    weights, so the loop over strips is a short scalar reduction. wbuf (2, >= N) is work space.
     """
     for w in range(2):
         sg = 1.0 if w == 0 else -1.0
@@ -293,16 +305,24 @@ def wing_wrench(R, w_rel, dw_rel, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_ro
                     e1 = e
                 else:
                     e2 = e
+        # two passes over the strips: the lift/drag weights element by element (no reduction, so LLVM can
+        # vectorise it without fast-math), then the sums in strip order. IEEE operations in a fixed order:
+        # the same bits however the kernel is compiled, inlined or loaded from numba's cache.
+        half_rho = 0.5 * rho
+        n = r.shape[0]
+        for i in range(n):
+            ri = r[i]
+            wbuf[0, i], wbuf[1, i] = _translational_weights(coef_id, a2 + ri * (2.0 * ab + ri * b2),
+                                                            ac + ri * bc, half_rho * c[i] * dr[i])
         S_c = S_v = S_vr = S_n = S_k = S_kr = 0.0  # force weights of c_hat, A_c, B, n, s x A_c, s x B
         T_c = T_v = T_vr = T_n = T_k = T_kr = 0.0  # the same weighted by r (moment arm along s)
         am = 1.0 if added_mass else 0.0
-        half_rho = 0.5 * rho
-        for i in range(r.shape[0]):
+        for i in range(n):
             ri = r[i]
             ci = c[i]
             q0 = ci * dr[i]
-            wc, wv = _translational_weights(coef_id, a2 + ri * (2.0 * ab + ri * b2), ac + ri * bc,
-                                            half_rho * q0)
+            wc = wbuf[0, i]
+            wv = wbuf[1, i]
             wk = c_rot * rho * oms * ci * q0
             wn = -am * rho * 0.25 * math.pi * ci * q0 * (ri * e1 - (0.5 - axis_frac) * ci * e2)
             S_c += wc

@@ -176,11 +176,25 @@ class VisionSensors:
         self.lp_gain = 1.0 - math.exp(-self.dt / forward_lowpass_ms) if forward_lowpass_ms > 0 else 1.0
         self.x_filt = None
 
+    @staticmethod
+    def _level(y) -> np.ndarray:
+        """guf.vision.eye.eye_rotation(R_WB, "level") straight from the quaternion: the yaw of the body x axis."""
+        w, x, yy, z = y[3], y[4], y[5], y[6]
+        fx, fy = 1.0 - 2.0 * (yy * yy + z * z), 2.0 * (x * yy + w * z)
+        if math.hypot(fx, fy) <= 1e-9:
+            from guf.conventions import quat_to_matrix
+            from guf.vision.eye import eye_rotation
+
+            return eye_rotation(quat_to_matrix(y[3:7]), "level")
+        yaw = math.atan2(fy, fx)
+        c, s = math.cos(yaw), math.sin(yaw)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
     def measure(self, t: float, y: np.ndarray) -> tuple[float, float, bool]:
         if t + 1e-9 >= self.t_next:
             pc = time.perf_counter
             c0 = pc()
-            R_WE = self._eye_rot(self._q2R(y[3:7]), self.head)
+            R_WE = self._level(y) if self.head == "level" else self._eye_rot(self._q2R(y[3:7]), self.head)
             self.renderer.render(y[0:3], R_WE, out=self.frame)
             c1 = pc()
             eps = self.emd.step(self.frame)

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from guf.aero import body_wrench, wing_wrench
+from guf.aero import MAX_STRIPS, body_wrench, wing_wrench_ws
 from guf.conventions import G_MM_MS2
 from guf.dynamics import (
     MassArrays,
@@ -81,9 +81,9 @@ def _geometry_ws():
 
 @njit(cache=True)
 def _workspace():
-    """Work arrays of :func:`_deriv`: R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, domega, qdot."""
+    """Work arrays of :func:`_deriv`: R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, domega, qdot, strip weights."""
     return (np.empty((3, 3)), np.empty(3), np.empty((2, 3)), np.empty((2, 3)), np.empty(3), np.empty(3),
-            np.empty(3), np.empty(3), np.empty(6), np.empty(3), np.empty(3), np.empty(4))
+            np.empty(3), np.empty(3), np.empty(6), np.empty(3), np.empty(3), np.empty(4), np.empty((2, MAX_STRIPS)))
 
 
 @njit(cache=True)
@@ -108,14 +108,14 @@ def _deriv(y, G, prm, wind_W, longitudinal, dy, rec, wk):
     (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
      body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
     R, w, dw, ang, cgs, J, A, L3 = G
-    R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, dom, qd = wk
+    R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, dom, qd, wbuf = wk
     quat_to_matrix_nb(y[3:7], R_WB)
     # body velocity relative to the air, in B
     for i in range(3):
         v_B[i] = (R_WB[0, i] * (y[7] - wind_W[0]) + R_WB[1, i] * (y[8] - wind_W[1])
                   + R_WB[2, i] * (y[9] - wind_W[2]))
     om = y[10:13]
-    wing_wrench(R, w, dw, hinge, v_B, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, Fw, Mw)
+    wing_wrench_ws(R, w, dw, hinge, v_B, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, Fw, Mw, wbuf)
     for k in range(3):
         Fb[k] = 0.0
         Mb[k] = 0.0

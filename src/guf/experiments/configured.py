@@ -46,9 +46,36 @@ class RunOutput:
 
 @functools.lru_cache(maxsize=4)
 def _design(preset: str):
+    """The controller of a preset, designed once and kept in $GUF_CACHE_DIR (a sweep's every worker
+    would otherwise spend 2.4 s redesigning it). Keyed by the stroke-averaged fit's key and the source of
+    the modules the design is computed by, so any change to either designs afresh."""
+    import hashlib
+    import inspect
+    import os
+    import pickle
+
+    from guf import averaged, design, linear
+    from guf.averaged import LongitudinalModel, cache_dir
     from guf.experiments.step import get_design
 
-    return get_design(preset)[0]
+    lm = LongitudinalModel()
+    h = hashlib.sha256(f"{preset}|{lm.fit.key}|{__version__}".encode())
+    for mod in (averaged, design, linear):
+        h.update(inspect.getsource(mod).encode())
+    path = cache_dir() / f"design_{preset}_{h.hexdigest()[:16]}.pkl"
+    if path.exists():
+        try:
+            with open(path, "rb") as fh:
+                return pickle.load(fh)
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError):
+            pass  # unreadable: design again and replace it
+    d = get_design(preset)[0]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(d, fh)
+    os.replace(tmp, path)
+    return d
 
 
 def wind_of(cfg: ExperimentConfig):

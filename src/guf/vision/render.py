@@ -424,6 +424,22 @@ def stripe_components(sc: SceneArrays, method: str) -> np.ndarray:
     return mask
 
 
+@njit(cache=True)
+def pose_clear(kind, geom, p):
+    """True if the point p (3,) is finite and strictly inside every plane's and cylinder's free space
+    (the compiled fast path of Scene.check_pose, which names the problem when this is False)."""
+    for k in range(3):
+        if not np.isfinite(p[k]):
+            return False
+    for i in range(kind.shape[0]):
+        if kind[i] == 0:
+            if p[0] * geom[i, 0] + p[1] * geom[i, 1] + p[2] * geom[i, 2] - geom[i, 3] <= 0.0:
+                return False
+        elif math.hypot(p[0] - geom[i, 0], p[1] - geom[i, 1]) >= geom[i, 2]:
+            return False
+    return True
+
+
 @dataclass(frozen=True, eq=False)
 class Renderer:
     """Receptor renderer of one eye in one scene (parameters only: sampling and flattened scene).
@@ -477,8 +493,8 @@ class Renderer:
 
     def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
         p = np.ascontiguousarray(p_W_mm, dtype=float)
-        if check:
-            self.scene.check_pose(p)
+        if check and not (p.shape == (3,) and pose_clear(self.arrays.kind, self.arrays.geom, p)):
+            self.scene.check_pose(p)  # the slow path names the problem (and passes the rare pose on a margin)
         R = np.ascontiguousarray(R_WE, dtype=float)
         out = np.empty(self.eye.n_receptors) if out is None else out
         (D, W, s2), sc = self._args()
