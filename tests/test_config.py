@@ -169,3 +169,17 @@ def test_cli_runs_a_config_and_refuses_a_bad_one(tmp_path):
     r = subprocess.run([sys.executable, "-c", "from guf.cli import main; main()", "config", "default"],
                        capture_output=True, text=True)
     assert C.loads(r.stdout) == C.ExperimentConfig()
+
+
+def test_piecewise_reference_is_linear_through_its_points():
+    cfg = C.validate({**SHORT, "duration_ms": 300.0, "analysis": {"settle_ms": 100.0},
+                      "reference": {"kind": "piecewise", "times_ms": [0, 100, 200], "speeds_m_s": [0.0, 0.2, 0.1]}})
+    sp = R.run(cfg).dataset["x_dot_set_point"].values
+    assert np.allclose(sp[[0, 50, 100, 150, 200, 299]], [0.0, 0.1, 0.2, 0.15, 0.1, 0.1], atol=1e-15)
+    assert C.loads(cfg.to_toml()) == cfg
+    for bad, match in (({"kind": "piecewise", "times_ms": [0, 100], "speeds_m_s": [0.1]}, "as many speeds_m_s"),
+                       ({"kind": "piecewise", "times_ms": [0, 0], "speeds_m_s": [0.1, 0.2]}, "increasing"),
+                       ({"kind": "piecewise", "times_ms": [0], "speeds_m_s": [0.7]}, r"envelope \[0, 0\.5\]"),
+                       ({"times_ms": [0], "speeds_m_s": [0.1]}, "for kind = 'piecewise'")):
+        with pytest.raises(C.ConfigError, match=r"reference: .*" + match):
+            C.validate({"reference": bad})

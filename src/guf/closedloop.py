@@ -51,6 +51,23 @@ class StepReference:
         return self.after + (self.before - self.after) * math.exp(-(t - self.t_step) / self.smoothing_ms)
 
 
+@dataclass
+class PiecewiseReference:
+    """Forward-speed set point linear through the points (times_ms, speeds_m_s), held outside them."""
+
+    times_ms: tuple
+    speeds_m_s: tuple
+
+    def __post_init__(self):
+        self._t = np.asarray(self.times_ms, float)
+        self._v = np.asarray(self.speeds_m_s, float)
+        if self._t.ndim != 1 or self._t.size == 0 or self._t.shape != self._v.shape or np.any(np.diff(self._t) <= 0):
+            raise GufError("a piecewise reference needs increasing times_ms and as many speeds_m_s")
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self._t, self._v))
+
+
 class NestedController:
     """The discrete-time nested controller at step Ts (ms), with its pitch estimator.
 

@@ -131,13 +131,54 @@ class ControllerConfig(_Section):
 
 
 class ReferenceConfig(_Section):
-    """A step in forward speed (the paper's): ``before_m_s`` until ``step_at_ms``, then ``speed_m_s``."""
+    """The forward-speed set point.
 
-    kind: Literal["step"] = "step"
+    ``kind = "step"`` (the paper's): ``before_m_s`` until ``step_at_ms``, then ``speed_m_s``, shaped by a
+    first-order lag of ``smoothing_ms``. ``kind = "piecewise"``: linear through the points
+    (``times_ms``, ``speeds_m_s``), held before the first and after the last."""
+
+    kind: Literal["step", "piecewise"] = "step"
     speed_m_s: Finite = Field(0.25, ge=0.0, le=0.5, description="set point after the step (the design envelope)")
     before_m_s: Finite = Field(0.0, ge=0.0, le=0.5)
     step_at_ms: Finite = Field(1000.0, ge=0.0)
     smoothing_ms: Finite = Field(300.0, ge=0.0, le=10000.0, description="first-order shaping of the step")
+    times_ms: tuple[Finite, ...] = Field((), description="piecewise: the points' times, increasing")
+    speeds_m_s: tuple[Finite, ...] = Field((), description="piecewise: the set point at each time, 0-0.5 m/s")
+
+    @field_validator("times_ms", "speeds_m_s", mode="before")
+    @classmethod
+    def _floats(cls, v):
+        if isinstance(v, (list, tuple)):
+            return tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
+        return v
+
+    @model_validator(mode="after")
+    def _points(self):
+        if self.kind == "step":
+            if self.times_ms or self.speeds_m_s:
+                raise ValueError("times_ms and speeds_m_s are for kind = 'piecewise'")
+            return self
+        t, v = self.times_ms, self.speeds_m_s
+        if not t or len(t) != len(v):
+            raise ValueError(f"a piecewise reference needs as many speeds_m_s as times_ms (at least one), "
+                             f"got {len(v)} and {len(t)}")
+        if any(b <= a for a, b in zip(t, t[1:])) or t[0] < 0.0:
+            raise ValueError(f"times_ms must be non-negative and increasing, got {list(t)}")
+        bad = [x for x in v if not 0.0 <= x <= 0.5]
+        if bad:
+            raise ValueError(f"speeds_m_s must lie in the design envelope [0, 0.5] m/s, got {bad}")
+        return self
+
+    def build(self):
+        """The set point as a function of time (ms -> m/s), as the closed loop takes it."""
+        from guf.closedloop import PiecewiseReference, StepReference
+
+        if self.kind == "piecewise":
+            return PiecewiseReference(self.times_ms, self.speeds_m_s)
+        return StepReference(self.speed_m_s, self.step_at_ms, self.before_m_s, self.smoothing_ms)
+
+    def max_speed(self) -> float:
+        return max(self.speeds_m_s) if self.kind == "piecewise" else max(self.speed_m_s, self.before_m_s)
 
 
 class GustConfig(_Section):
@@ -213,7 +254,7 @@ class ExperimentConfig(_Section):
 
     @model_validator(mode="after")
     def _consistent(self):
-        if self.reference.step_at_ms > self.duration_ms:
+        if self.reference.kind == "step" and self.reference.step_at_ms > self.duration_ms:
             raise ValueError(f"reference.step_at_ms={self.reference.step_at_ms:g} is after the end of the run "
                              f"(duration_ms={self.duration_ms:g})")
         if self.sensors.kind == "vision":

@@ -105,12 +105,12 @@ def vision_sensors(cfg: ExperimentConfig):
     scene = cfg.scene.build()
     emd = EMDParams(tau=cfg.sensors.emd_tau_ms)
     mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd)
-    v = max(cfg.reference.speed_m_s, cfg.reference.before_m_s)
+    v = cfg.reference.max_speed()
     if v > fit_x.v_max:
-        raise EnvelopeError(f"reference.speed_m_s={v:g} is beyond the visual estimate's monotonic range in scene "
+        raise EnvelopeError(f"reference: a set point of {v:g} m/s is beyond the visual estimate's monotonic range in scene "
                             f"{cfg.scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate")
     fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
-                         operating_point=max(cfg.reference.speed_m_s, 0.05))
+                         operating_point=max(v, 0.05))
     return VisionSensors(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=1000.0 / cfg.sensors.vision_rate_hz,
                          head=cfg.eye.head, forward_lowpass_ms=cfg.sensors.forward_lowpass_ms)
 
@@ -118,13 +118,11 @@ def vision_sensors(cfg: ExperimentConfig):
 def build(cfg: ExperimentConfig):
     """(design, plant, initial state, reference, sensors) of a config."""
     from guf.aero import Aero
-    from guf.closedloop import StepReference
     from guf.model import FlyModel
     from guf.plant import FlyPlant, initial_state
 
     design = _design(cfg.controller.preset)
-    r = cfg.reference
-    ref = StepReference(r.speed_m_s, r.step_at_ms, r.before_m_s, r.smoothing_ms)
+    ref = cfg.reference.build()
     p = cfg.plant
     model = FlyModel(aero=Aero(n_strips=p.strips, coefficients=p.coefficients))
     plant = FlyPlant(model=model, longitudinal=not p.six_dof, steps_per_beat=p.steps_per_beat, method=p.method,
@@ -132,7 +130,7 @@ def build(cfg: ExperimentConfig):
     v0 = p.initial_velocity_m_s
     if not p.six_dof:
         v0 = (v0[0], 0.0, v0[2])
-    v0 = (v0[0] + r.before_m_s, v0[1], v0[2])
+    v0 = (v0[0] + ref(0.0), v0[1], v0[2])
     th0 = design.feedforward(ref(0.0))[2]
     st = initial_state(position_mm=(0.0, 0.0, p.start_height_mm), velocity_m_s=v0, pitch=th0,
                        omega_B=(p.initial_roll_rate_rad_ms, 0.0, 0.0))
