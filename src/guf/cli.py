@@ -321,7 +321,7 @@ def run_step(sensors, speed_m_s, step_at_ms, duration_ms, smoothing_ms, control_
     write(res, exp, out)
     s = res["summary"]["full_model"]
     click.echo(f"full model: {res['summary']['full_model_status']}; steady-state error {s['steady_state_error_m_s']:+.4f} m/s, "
-               f"rise {s['rise_time_ms']} ms, max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; wrote {out}/")
+               f"rise {'-' if s['rise_time_ms'] is None else format(s['rise_time_ms'], '.0f')} ms, max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; wrote {out}/")
     if res["full"].status != "ok":
         sys.exit(1)
 
