@@ -204,9 +204,10 @@ def plan(spec: SweepSpec, folder: Path | None = None) -> Plan:
         try:
             get_path(base, k)
         except (ConfigError, IndexError, ValueError):
-            if not k.split(".")[-1] or "." not in k:
+            # a nested field the base leaves unset (an optional section, a list item) may be valid once set:
+            # each run's validation names it if not; a top-level name must exist
+            if "." not in k:
                 raise SweepError(f"no config field {k!r} to sweep") from None
-            # a field the base leaves unset (e.g. an optional section) may still be valid once set
     grid_dims = list(spec.grid)
     grid_values = {k: list(v) for k, v in spec.grid.items()}
     n_draw = spec.random.draws if spec.random is not None else 0
@@ -530,18 +531,13 @@ def plot(ds: xr.Dataset, path, var: str = "tracking_rms_m_s") -> None:
     """The sweep's tracking error against its swept fields (heat map for two grid axes, lines for one)."""
     from guf.plots import figure, save
 
-    dims = [d for d in ds[var].dims]
+    dims = list(ds[var].dims)
     v = ds[var]
-    fig, ax = figure(1, 1, width=5.2, height=3.8)
-    a = ax[0, 0]
     bad = ds["status"] != "ok"
-    if len(dims) == 2 and "draw" not in dims:
-        plt_close = fig
-        fig, ax = figure(1, 2, width=9.5, height=3.8)
-        import matplotlib.pyplot as plt
-
-        plt.close(plt_close)
-        a = ax[0, 0]
+    grid2 = len(dims) == 2 and "draw" not in dims
+    fig, ax = figure(1, 2, width=9.5, height=3.8) if grid2 else figure(1, 1, width=5.2, height=3.8)
+    a = ax[0, 0]
+    if grid2:
         x, y = ds[dims[1]].values, ds[dims[0]].values
         vals = v.values
         m = a.pcolormesh(np.arange(x.size), np.arange(y.size), vals, shading="nearest", cmap="viridis")

@@ -94,25 +94,33 @@ def wind_of(cfg: ExperimentConfig):
     return Wind(tuple(d.wind_m_s), gusts, turb)
 
 
-def vision_sensors(cfg: ExperimentConfig):
-    """Eye, scene, EMDs and calibrated filters of the config (calibrated once per eye/scene/EMD, cached)."""
+def make_vision_sensors(eye, scene, emd, set_point_m_s: float, dt_ms: float, head: str = "level",
+                        forward_lowpass_ms: float = 200.0, field: str = "reference.speed_m_s"):
+    """VisionSensors for eye, scene and EMDs, with the calibration cached per (eye, scene, EMDs) and eq. 18
+    refitted about the set point (the paper fits about its operating point). EnvelopeError when the set point
+    is beyond the visual estimate's monotonic range there (the EMDs would saturate)."""
     from guf.closedloop import VisionSensors
     from guf.vision import calibrate as cal
-    from guf.vision.emd import EMDParams
     from guf.vision.filters import fit_response
 
-    eye = cfg.eye.build()
-    scene = cfg.scene.build()
-    emd = EMDParams(tau=cfg.sensors.emd_tau_ms)
     mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd)
-    v = cfg.reference.max_speed()
-    if v > fit_x.v_max:
-        raise EnvelopeError(f"reference: a set point of {v:g} m/s is beyond the visual estimate's monotonic range in scene "
-                            f"{cfg.scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate")
+    if set_point_m_s > fit_x.v_max:
+        raise EnvelopeError(f"{field}={set_point_m_s:g} is beyond the visual estimate's monotonic range in scene "
+                            f"{scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate "
+                            "could not tell faster from slower")
     fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
-                         operating_point=max(v, 0.05))
-    return VisionSensors(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=1000.0 / cfg.sensors.vision_rate_hz,
-                         head=cfg.eye.head, forward_lowpass_ms=cfg.sensors.forward_lowpass_ms)
+                         operating_point=max(set_point_m_s, 0.05))
+    return VisionSensors(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=dt_ms, head=head,
+                         forward_lowpass_ms=forward_lowpass_ms)
+
+
+def vision_sensors(cfg: ExperimentConfig):
+    """Eye, scene, EMDs and calibrated filters of the config."""
+    from guf.vision.emd import EMDParams
+
+    return make_vision_sensors(cfg.eye.build(), cfg.scene.build(), EMDParams(tau=cfg.sensors.emd_tau_ms),
+                               cfg.reference.max_speed(), 1000.0 / cfg.sensors.vision_rate_hz, cfg.eye.head,
+                               cfg.sensors.forward_lowpass_ms, field="reference (highest set point)")
 
 
 def build(cfg: ExperimentConfig):

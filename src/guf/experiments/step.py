@@ -48,24 +48,13 @@ class StepExperiment:
 
 def vision_sensors(exp: "StepExperiment"):
     """The eye, the corridor and the calibrated filters (calibrated once, cached in $GUF_CACHE_DIR)."""
-    from guf.closedloop import VisionSensors
-    from guf.vision import calibrate as cal
+    from guf.experiments.configured import make_vision_sensors
+    from guf.vision.emd import EMDParams
     from guf.vision.eye import Eye
     from guf.vision.filters import corridor_for_vision
 
-    from guf.errors import EnvelopeError
-    from guf.vision.filters import fit_response
-
-    mx, mz, fit_x, fit_z, sweep = cal.cached(Eye.icosphere(), corridor_for_vision())
-    if exp.speed_m_s > fit_x.v_max:
-        raise EnvelopeError(f"speed_m_s={exp.speed_m_s:g} is beyond the visual estimate's monotonic range in this "
-                            f"corridor ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate could not "
-                            "tell faster from slower")
-    # eq. 18 refitted about the experiment's own set point (the paper fits about its operating point)
-    fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
-                         operating_point=exp.speed_m_s)
-    return VisionSensors(Eye.icosphere(), corridor_for_vision(), (mx, mz, fit_x, fit_z), dt_ms=exp.vision_dt_ms,
-                         forward_lowpass_ms=exp.forward_lowpass_ms)
+    return make_vision_sensors(Eye.icosphere(), corridor_for_vision(), EMDParams(), exp.speed_m_s,
+                               exp.vision_dt_ms, forward_lowpass_ms=exp.forward_lowpass_ms, field="speed_m_s")
 
 
 def after(res, ref, t0: float, period: float) -> dict:
