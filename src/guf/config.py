@@ -16,7 +16,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -31,6 +31,14 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
+def _is_float(t) -> bool:
+    return t is float or (get_origin(t) is Annotated and get_args(t)[0] is float)
+
+
+def _float(v):
+    return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_default=True)
 
@@ -38,13 +46,13 @@ class _Section(BaseModel):
     @classmethod
     def _ints_as_floats(cls, v, info):
         # TOML writes 5000 for 5000.0: accept integers where a float is declared (strict mode refuses them)
+        # and TOML arrays where a tuple is declared (floats in it likewise)
         ann = cls.model_fields[info.field_name].annotation
-        if isinstance(v, int) and not isinstance(v, bool) and ann in (float, Finite):
-            return float(v)
-        if isinstance(v, (list, tuple)) and ann in (Vec3,):
-            return tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
-        if isinstance(v, list) and getattr(ann, "__origin__", None) is tuple:
-            return tuple(v)
+        if _is_float(ann):
+            return _float(v)
+        if isinstance(v, (list, tuple)) and get_origin(ann) is tuple:
+            items = get_args(ann)
+            return tuple(_float(x) if _is_float(items[0]) else x for x in v)
         return v
 
 
@@ -145,13 +153,6 @@ class ReferenceConfig(_Section):
     times_ms: tuple[Finite, ...] = Field((), description="piecewise: the points' times, increasing")
     speeds_m_s: tuple[Finite, ...] = Field((), description="piecewise: the set point at each time, 0-0.5 m/s")
 
-    @field_validator("times_ms", "speeds_m_s", mode="before")
-    @classmethod
-    def _floats(cls, v):
-        if isinstance(v, (list, tuple)):
-            return tuple(float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in v)
-        return v
-
     @model_validator(mode="after")
     def _points(self):
         if self.kind == "step":
@@ -219,11 +220,6 @@ class DisturbancesConfig(_Section):
     wind_m_s: Vec3 = Field((0.0, 0.0, 0.0), description="steady wind, world frame (m/s)")
     gusts: tuple[GustConfig, ...] = ()
     turbulence: TurbulenceConfig | None = None
-
-    @field_validator("gusts", mode="before")
-    @classmethod
-    def _gust_list(cls, v):
-        return tuple(v) if isinstance(v, list) else v
 
     @field_validator("wind_m_s")
     @classmethod

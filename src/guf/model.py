@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from guf.aero import (Aero, AeroArrays, Strips, body_wrench, body_wrench_reference, wing_strip_forces,
-                      wing_strip_forces_reference, wing_wrench)
+                      wing_strip_forces_reference, wing_wrench_ws)
 from guf.conventions import G_MM_MS2, quat_to_matrix, rot_y
 from guf.dynamics import wing_cgs
 from guf.kinematics import Kinematics, WingCommand, wing_poses, wing_poses_reference
@@ -81,10 +81,12 @@ def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_w, v_B, om_B, r, c, dr, rho, 
             F_out[s, k] = 0.0
             M_out[s, k] = 0.0
             cg_out[s, k] = 0.0
+    wbuf = np.empty((2, r.shape[0]))
     for i in range(n_phase):
         p = i / n_phase
         wing_poses(coef, p, 0.0, 0.0, cmd, tilt0, R, w, dw, ang)
-        wing_wrench(R, w, dw, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M)
+        wing_wrench_ws(R, w, dw, hinge, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, F, M,
+                       wbuf)
         wing_cgs(R, cg_w, hinge, cgs)
         for s in range(2):
             for k in range(3):

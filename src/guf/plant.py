@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from guf.aero import MAX_STRIPS, body_wrench, wing_wrench_ws
+from guf.aero import body_wrench, wing_wrench_ws
 from guf.conventions import G_MM_MS2
 from guf.dynamics import (
     MassArrays,
@@ -80,10 +80,10 @@ def _geometry_ws():
 
 
 @njit(cache=True)
-def _workspace():
+def _workspace(n_strips):
     """Work arrays of :func:`_deriv`: R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, domega, qdot, strip weights."""
     return (np.empty((3, 3)), np.empty(3), np.empty((2, 3)), np.empty((2, 3)), np.empty(3), np.empty(3),
-            np.empty(3), np.empty(3), np.empty(6), np.empty(3), np.empty(3), np.empty(4), np.empty((2, MAX_STRIPS)))
+            np.empty(3), np.empty(3), np.empty(6), np.empty(3), np.empty(3), np.empty(4), np.empty((2, n_strips)))
 
 
 @njit(cache=True)
@@ -180,7 +180,7 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
     k4 = np.empty(n)
     yt = np.empty(n)
     empty = np.empty(0)
-    wk = _workspace()
+    wk = _workspace(prm[9].shape[0])
     G0 = _geometry_ws()
     Gm = _geometry_ws()
     G1 = _geometry_ws()
@@ -397,7 +397,7 @@ def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
     _geometry(t, phase, cmd, prm, longitudinal, G)
     w = np.empty(3)
     wind_at(wind_W, t, w)
-    _deriv(y, G, prm, w, longitudinal, dy, row, _workspace())
+    _deriv(y, G, prm, w, longitudinal, dy, row, _workspace(prm[9].shape[0]))
 
 
 def record_row(plant: FlyPlant, state: PlantState, command) -> np.ndarray:

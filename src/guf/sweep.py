@@ -36,8 +36,7 @@ from __future__ import annotations
 import importlib
 import itertools
 import json
-import math
-import os
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -367,15 +366,13 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
     by_key = {r.key: r for r in p.runs}
     lost = []
     computed = 0
-    import time as _time
-
     clock = {}
     if todo:
         log(f"sweep {spec.name!r}: {len(keys)} runs, {len(done)} already done, computing {len(todo)}")
-        c0 = _time.perf_counter()
+        c0 = time.perf_counter()
         client, cluster = _client(scheduler, workers, threads_per_worker)
-        clock["cluster_start_s"] = _time.perf_counter() - c0
-        c0 = _time.perf_counter()
+        clock["cluster_start_s"] = time.perf_counter() - c0
+        c0 = time.perf_counter()
         try:
             from distributed import as_completed
 
@@ -407,7 +404,7 @@ def _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per
                     fut.release()
                     bar.update(1)
         finally:
-            clock["runs_s"] = _time.perf_counter() - c0
+            clock["runs_s"] = time.perf_counter() - c0
             client.close()
             if cluster is not None:
                 cluster.close()

@@ -12,8 +12,6 @@ not an exception; bad input raises a :class:`~guf.errors.GufError` naming it.
 from __future__ import annotations
 
 import functools
-import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -9,7 +9,6 @@ fig9.png, comparison.png and summary.json.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
