@@ -1,8 +1,12 @@
 """Receptor frames per second: the 642-facet eye in the default corridor, one core.
 
-Measured inside compiled code (many frames in one kernel call) and from Python (Renderer.render per
-frame, pose check off), for the default renderer (the corridor's planes: ring rule) and for the opt-in
-stripe-exact method (Renderer.of(..., method="stripe")), in the same run. Prints one JSON record.
+The default renderer (Renderer.of(eye, corridor()): the tables of the adaptive soft rule,
+guf.vision.render_table) from Python, one Renderer.render call per frame (pose check off), along a
+flight through the corridor (x over 1 m, y within +-1 mm of the midline, z from 45 to 55 mm, the
+closed loop's region); its table is first filled for that region in a private cache on one thread
+(the fill time per node is reported). In the same run: the ring rule and the stripe-exact method
+(the fast approximate rules, compiled loops over many frames) and the soft rule without a table
+(method="soft"). Prints one JSON record.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_eye.py
     python benchmarks/bench_eye.py --accuracy   # the accuracy tables of docs/vision.md (a few minutes)
@@ -49,7 +53,7 @@ def accuracy(n_grid=301):
     for p in ACCURACY_POSES:
         fine = render_fine(eye, A, p, I3, n_grid=n_grid)
         inner = footprint_class(eye, A, p, I3)
-        for method in ("rings", "stripe"):
+        for method in ("auto", "rings", "stripe"):
             e = np.abs(Renderer.of(eye, sc, method=method).render(p, I3) - fine) / 0.5 * 100
             rows.append({"pose_mm": p, "method": method, "all_pct": e.max(), "one_surface_pct": e[inner].max(),
                          "edge_or_horizon_pct": e[~inner].max(), "n_edge_or_horizon": int((~inner).sum())})
@@ -66,33 +70,51 @@ def accuracy(n_grid=301):
     return rows
 
 
-def main(n_frames=2000):
+def main(n_frames=4000):
+    import tempfile
+
+    os.environ["GUF_CACHE_DIR"] = tempfile.mkdtemp(prefix="guf_bench_eye_")
     eye = Eye.icosphere()
-    r = Renderer.of(eye, corridor())
+    sc = corridor()
     rng = np.random.default_rng(0)
-    P = np.c_[rng.uniform(-50, 50, n_frames), rng.uniform(-30, 30, n_frames), rng.uniform(10, 90, n_frames)]
-    R = np.tile(np.eye(3), (n_frames, 1, 1))
-    out = np.empty((n_frames, eye.n_receptors))
-    (D, W, s2), sc = r._args()
-    render_frames_kernel(D, W, s2, R[:2], P[:2], *sc, out[:2])
-    best_k = min(_t(lambda: render_frames_kernel(D, W, s2, R, P, *sc, out)) for _ in range(3)) / n_frames
-    r.render(P[0], R[0], check=False)
+    # the default renderer: fill the table for the flight's region (one thread), then time the frames
+    r = Renderer.of(eye, sc, workers=1)
+    t0 = time.perf_counter()
+    n_nodes = r.table.fill((45.0, 55.0), (-1.0, 1.0))
+    fill_s = time.perf_counter() - t0
+    P = np.c_[np.linspace(0.0, 1000.0, n_frames), rng.uniform(-1, 1, n_frames), rng.uniform(45, 55, n_frames)]
+    I3 = np.eye(3)
     o = np.empty(eye.n_receptors)
+    r.render(P[0], I3, check=False, out=o)
 
-    def py():
+    def table():
         for i in range(n_frames):
-            r.render(P[i], R[i], check=False, out=o)
+            r.render(P[i], I3, check=False, out=o)
 
-    best_p = min(_t(py) for _ in range(3)) / n_frames
-    rs = Renderer.of(eye, corridor(), method="stripe")
+    best_t = min(_t(table) for _ in range(3)) / n_frames
+    assert r.table.built == n_nodes  # every frame was served by the table (no node added while timing)
+    # the fast approximate rules, compiled loops over many frames
+    rr = Renderer.of(eye, sc, method="rings")
+    R = np.tile(I3, (n_frames, 1, 1))
+    out = np.empty((n_frames, eye.n_receptors))
+    (D, W, s2), scr = rr._args()
+    render_frames_kernel(D, W, s2, R[:2], P[:2], *scr, out[:2])
+    best_k = min(_t(lambda: render_frames_kernel(D, W, s2, R, P, *scr, out)) for _ in range(3)) / n_frames
+    rs = Renderer.of(eye, sc, method="stripe")
     sargs = rs._stripe_args()
     render_stripe_frames_kernel(eye.directions_E, R[:2], P[:2], *sargs, out[:2])
-    n_s = n_frames // 4
+    n_s = n_frames // 8
     best_s = min(_t(lambda: render_stripe_frames_kernel(eye.directions_E, R[:n_s], P[:n_s], *sargs, out[:n_s]))
                  for _ in range(3)) / n_s
+    soft = Renderer.of(eye, sc, method="soft")
+    soft.render(P[0], I3, check=False)
+    best_soft = min(_t(lambda: soft.render(P[1], I3, check=False)) for _ in range(3))
     rec = {"benchmark": "eye_render", "scene": "corridor", "receptors": eye.n_receptors,
-           "samples_per_receptor": int(W.size), "threads": int(os.environ["NUMBA_NUM_THREADS"]),
-           "frames_per_s_compiled": 1.0 / best_k, "frames_per_s_python": 1.0 / best_p,
+           "threads": int(os.environ["NUMBA_NUM_THREADS"]),
+           "frames_per_s_default_table": 1.0 / best_t,
+           "table_nodes_filled": n_nodes, "table_fill_s_per_node_one_thread": fill_s / max(n_nodes, 1),
+           "frames_per_s_soft_no_table": 1.0 / best_soft,
+           "frames_per_s_rings_compiled": 1.0 / best_k, "samples_per_receptor_rings": int(W.size),
            "frames_per_s_stripe_compiled": 1.0 / best_s,
            "target_frames_per_s": 5000}
     print(json.dumps(rec))

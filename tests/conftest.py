@@ -7,9 +7,14 @@ import pytest
 
 @pytest.fixture(scope="session", autouse=True)
 def _private_cache(tmp_path_factory):
-    """The stroke-averaged fit cache of this test session only (never the user's)."""
+    """The caches (stroke-averaged fit, vision calibrations, eye tables) of this test session only (never
+    the user's), shared by the session's xdist workers: every cache entry is written atomically, so
+    workers filling the same eye-table node or calibration at once are safe and the second finds it."""
     old = os.environ.get("GUF_CACHE_DIR")
-    os.environ["GUF_CACHE_DIR"] = str(tmp_path_factory.mktemp("guf_cache"))
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent / "guf_cache_shared" if os.environ.get("PYTEST_XDIST_WORKER") else base / "guf_cache"
+    shared.mkdir(parents=True, exist_ok=True)
+    os.environ["GUF_CACHE_DIR"] = str(shared)
     yield
     if old is None:
         os.environ.pop("GUF_CACHE_DIR", None)

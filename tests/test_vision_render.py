@@ -65,7 +65,7 @@ def test_blurred_grating_closed_form_ring_rule():
         assert np.max(np.abs(v - expect)) / 0.5 <= tol, n
 
 
-def _floor_case(h_mm, min_depression_deg, every=4, n_grid=401, method="rings"):
+def _floor_case(h_mm, min_depression_deg, every=4, n_grid=401, method="auto"):
     sc = floor(20.0)
     d = EYE.directions_E
     sel = np.nonzero(d[:, 2] < -math.sin(math.radians(min_depression_deg)))[0][::every]
@@ -74,7 +74,7 @@ def _floor_case(h_mm, min_depression_deg, every=4, n_grid=401, method="rings"):
     return np.max(np.abs(v - fine)) / 0.5
 
 
-def _corridor_case(p, receptors, n_grid=201, method="rings"):
+def _corridor_case(p, receptors, n_grid=201, method="auto"):
     sc = corridor()
     fine = render_fine(EYE, sc.arrays(), p, I3, receptors, n_grid=n_grid)
     v = Renderer.of(EYE, sc, method=method).render(p, I3)[receptors]
@@ -122,32 +122,55 @@ def test_fine_reference_matches_point_sampling_where_resolved():
     pytest.param(10.0, 20.0, 0.008, marks=pytest.mark.slow), pytest.param(20.0, 20.0, 0.02, marks=pytest.mark.slow),
     pytest.param(50.0, 45.0, 0.018, marks=pytest.mark.slow), pytest.param(200.0, 45.0, 0.008, marks=pytest.mark.slow),
     pytest.param(50.0, 5.0, 0.03, marks=pytest.mark.slow), pytest.param(10.0, 5.0, 0.08, marks=pytest.mark.slow)])
-def test_against_finely_sampled_reference(h_mm, depression_deg, tol):
-    """Error in units of the texture amplitude, receptors looking down by more than depression_deg,
-    with the CURRENT method's measured tolerances (docs/vision.md). The fast case uses a subset."""
+def test_ring_rule_against_finely_sampled_reference(h_mm, depression_deg, tol):
+    """The ring rule (the fallback where the tables do not apply, method="rings"): error in units of the
+    texture amplitude, receptors looking down by more than depression_deg, with its measured tolerances
+    (docs/vision.md). The fast case uses a subset."""
     fast = (h_mm, depression_deg) == (10.0, 45.0)
-    assert _floor_case(h_mm, depression_deg, every=8 if fast else 4, n_grid=201 if fast else 401) <= tol
+    assert _floor_case(h_mm, depression_deg, every=8 if fast else 4, n_grid=201 if fast else 401,
+                       method="rings") <= tol
 
 
-@pytest.mark.xfail(strict=True, reason="issue requirement (0.5 % of the contrast) not met by the default "
-                                       "(ring-rule) plane rendering at oblique views: measured 1.6 %; the opt-in "
-                                       "stripe method meets it (0.30 %, test below) but is 4.6x slower (450 vs 2090 frames/s); docs/vision.md")
 def test_requirement_half_percent_oblique_views():
+    """Issue requirement (0.5 % of the contrast against the fine reference), default renderer (the floor's
+    table of the adaptive soft rule): oblique views of the floor grating from 20 mm, measured 0.03 %."""
     assert _floor_case(20.0, 20.0, every=8, n_grid=201) <= 0.005
 
 
-@pytest.mark.xfail(strict=True, reason="issue requirement not met at the floor-wall edge: default 7.4 % at these "
-                                       "receptors (4-10 % over the corridor poses); the stripe method 0.34 % here but "
-                                       "0.5-1.05 % at other heights; docs/vision.md")
 def test_requirement_half_percent_floor_wall_edge():
+    """Receptors whose acceptance crosses the floor-wall edge, fly at (0, 0, 20) mm: measured 0.02 %
+    against the 401 grid (0.06 % against the 201 grid used here, whose own error is first order there)."""
     assert _corridor_case((0, 0, 20), EDGE_RECEPTORS) <= 0.005
 
 
-@pytest.mark.xfail(strict=True, reason="issue requirement not met near horizons and stripe vanishing points: "
-                                       "default 4.7 % at these receptors (3-10 % over the poses); the stripe method "
-                                       "0.55 % here, up to 10 % at a vanishing point next to a wall; docs/vision.md")
 def test_requirement_half_percent_horizon():
+    """Receptors within 7 deg of the floor's horizon along the corridor: measured 0.04 %."""
     assert _corridor_case((0, 0, 20), HORIZON_RECEPTORS) <= 0.005
+
+
+#: the worst receptors of the default renderer over the corridor and the closed loop's corridor (from scans
+#: of every 2nd or 3rd receptor against the 201 grid; docs/vision.md) with their poses: near the floor, near a
+#: wall, at the stripes' vanishing points along the corridor
+HARD_CASES = [("corridor", (0, 0, 5), (480, 231, 486, 360, 225)), ("corridor", (0, 40, 10), (480, 21, 490, 633)),
+              ("corridor", (0, -48, 30), (612, 21, 335, 279)), ("vision", (0, -45, 100), (21, 375, 279, 546, 621)),
+              ("vision", (3, 20, 3), (290, 532, 640, 122)), ("vision", (0, 0, 5), (549, 537, 21, 72)),
+              ("vision", (0, 0, 50), (21,))]
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=() if i == 0 else pytest.mark.slow)
+                                  for i, c in enumerate(HARD_CASES)], ids=lambda c: f"{c[0]}{c[1]}")
+def test_requirement_half_percent_hard_receptors(case):
+    """The requirement where rules fail: 2 mm to 10 mm from a wall, 3 to 5 mm above the floor, and looking
+    along the corridor at the walls' stripe vanishing point (a fan of stripes that is not grey however far),
+    against the 601 grid. Measured <= 0.43 % (docs/vision.md; 0.63 % with the eye 2 mm above the floor); the
+    ring rule is 2-26 % off at these receptors."""
+    from guf.vision.filters import corridor_for_vision
+
+    name, p, receptors = case
+    sc = corridor() if name == "corridor" else corridor_for_vision()
+    fine = render_fine(EYE, sc.arrays(), p, I3, np.array(receptors), n_grid=601)
+    v = Renderer.of(EYE, sc).render(p, I3)[list(receptors)]
+    assert np.max(np.abs(v - fine)) / 0.5 <= 0.005
 
 
 @pytest.mark.parametrize("h_mm, depression_deg, tol", [
@@ -171,13 +194,15 @@ def test_distant_texture_fades_to_grey():
     v = Renderer.of(EYE, sc).render((0, 0, 500.0), I3)
     d = EYE.directions_E
     down = d[:, 2] < -0.35
-    assert np.max(np.abs(v[down] - 0.5)) / 0.5 < 0.005  # 25 wavelengths up: grey to 0.5 %
+    assert np.max(np.abs(v[down] - 0.5)) / 0.5 < 1e-4  # 25 wavelengths up: grey (measured 6e-7)
     near = Renderer.of(EYE, sc).render((0, 0, 20.0), I3)
     assert np.max(np.abs(near[d[:, 2] < -0.9] - 0.5)) / 0.5 > 0.5  # close up the grating is seen
     # along the horizon the floor is grey at any height
     horizon = (d[:, 2] <= 0) & (d[:, 2] > -0.12)  # within 7 deg of the horizon
     assert horizon.sum() > 40
-    assert np.max(np.abs(near[horizon] - 0.5)) / 0.5 < 0.04  # measured 3.2 % (docs/vision.md)
+    assert np.max(np.abs(near[horizon] - 0.5)) / 0.5 < 0.005  # measured 0.11 % (the fine reference: 0.10 %)
+    rings = Renderer.of(EYE, sc, method="rings").render((0, 0, 20.0), I3)
+    assert np.max(np.abs(rings[horizon] - 0.5)) / 0.5 < 0.04  # the ring rule: measured 3.2 % (docs/vision.md)
 
 
 def test_uniform_scene_is_exact():

@@ -167,7 +167,7 @@ class VisionSensors:
     name = "vision"
 
     def __init__(self, eye, scene, filters, emd_params=None, dt_ms: float = 5.0, head: str = "level",
-                 forward_lowpass_ms: float = 200.0):
+                 forward_lowpass_ms: float = 200.0, render_method: str = "auto"):
         from guf.conventions import quat_to_matrix
         from guf.vision.emd import EMDArray, EMDParams
         from guf.vision.eye import eye_rotation
@@ -178,7 +178,7 @@ class VisionSensors:
         self._est_z = self.fit_z.estimator()
         self._mx = np.ascontiguousarray(self.mx.m)
         self._mz = np.ascontiguousarray(self.mz.m)
-        self.renderer = Renderer.of(eye, scene)
+        self.renderer = Renderer.of(eye, scene, method=render_method)
         self.emd = EMDArray(eye.pairs, dt_ms, emd_params or EMDParams())
         self.dt = float(dt_ms)
         self.head = head

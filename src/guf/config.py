@@ -113,6 +113,10 @@ class EyeConfig(_Section):
     map: str = Field("icosphere", description="'icosphere' (642 facets) or the path of a CSV of unit vectors")
     acceptance_deg: Finite = Field(7.53, gt=1.0, lt=30.0, description="Gaussian acceptance FWHM")
     head: Literal["level", "body"] = "level"
+    render: Literal["auto", "table", "soft", "rings", "stripe"] = Field(
+        "auto", description="receptor rendering (docs/vision.md): auto = the soft-rule tables of a floor or "
+        "corridor while the head is level and heads along x (else rings; a 6-DOF plant uses rings throughout), "
+        "soft = the accurate rule everywhere (slow), rings/stripe = fast approximate rules")
 
     def build(self):
         from guf.vision.eye import Eye

@@ -93,7 +93,8 @@ def wind_of(cfg: ExperimentConfig):
 
 
 def make_vision_sensors(eye, scene, emd, set_point_m_s: float, dt_ms: float, head: str = "level",
-                        forward_lowpass_ms: float = 200.0, field: str = "reference.speed_m_s"):
+                        forward_lowpass_ms: float = 200.0, field: str = "reference.speed_m_s",
+                        render_method: str = "auto"):
     """VisionSensors for eye, scene and EMDs, with the calibration cached per (eye, scene, EMDs) and eq. 18
     refitted about the set point (the paper fits about its operating point). EnvelopeError when the set point
     is beyond the visual estimate's monotonic range there (the EMDs would saturate)."""
@@ -109,16 +110,22 @@ def make_vision_sensors(eye, scene, emd, set_point_m_s: float, dt_ms: float, hea
     fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
                          operating_point=max(set_point_m_s, 0.05))
     return VisionSensors(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=dt_ms, head=head,
-                         forward_lowpass_ms=forward_lowpass_ms)
+                         forward_lowpass_ms=forward_lowpass_ms, render_method=render_method)
 
 
 def vision_sensors(cfg: ExperimentConfig):
     """Eye, scene, EMDs and calibrated filters of the config."""
     from guf.vision.emd import EMDParams
 
+    # "auto" renders from the tables while the head's attitude is the identity (the longitudinal plant);
+    # a 6-DOF run keeps one rule for the whole flight instead of switching when the heading moves
+    method = cfg.eye.render
+    if method == "auto" and cfg.plant.six_dof:
+        method = "rings"
     return make_vision_sensors(cfg.eye.build(), cfg.scene.build(), EMDParams(tau=cfg.sensors.emd_tau_ms),
                                cfg.reference.max_speed(), 1000.0 / cfg.sensors.vision_rate_hz, cfg.eye.head,
-                               cfg.sensors.forward_lowpass_ms, field="reference (highest set point)")
+                               cfg.sensors.forward_lowpass_ms, field="reference (highest set point)",
+                               render_method=method)
 
 
 def build(cfg: ExperimentConfig):

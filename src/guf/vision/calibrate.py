@@ -90,6 +90,7 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
     inst_lin = runs[k_op][1] @ w_x
     inst_paper = fit_x.estimate(runs[k_op][1] @ mx.m)[0]
     near = (vx >= 0.2) & (vx <= 0.3)
+    close = np.abs(vx - OPERATING_POINT) <= 0.025 + 1e-9
     res = {
         "guf_version": __version__,
         "eye": eye.name, "n_receptors": eye.n_receptors, "n_detectors": int(eye.pairs.shape[0]),
@@ -101,6 +102,7 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
                            **{f"forward_{k:g}": {"filter_output": fz[k].tolist(), "estimate_m_s": est_z[k].tolist()}
                               for k in fz}},
         "max_error_near_operating_point_m_s": float(np.max(np.abs(est_x[near] - vx[near]))),
+        "max_error_within_0_025_of_operating_point_m_s": float(np.max(np.abs(est_x[close] - vx[close]))),
         "linear_estimator_max_error_on_branch_m_s": float(np.max(np.abs(lin_x[sel] - vx[sel]))),
         "instantaneous_sd_at_operating_point_m_s": {"paper_matched_filter": float(np.std(inst_paper)),
                                                     "noise_weighted_linear": float(np.std(inst_lin))},

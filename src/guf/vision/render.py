@@ -390,8 +390,11 @@ def render_frames_kernel(dirs_E, weights, s2, R_WE, p_W, kind, geom, mean, cstar
 
 
 #: the renderer's method, part of cached calibrations' keys (guf.vision.calibrate)
-METHOD_TAG = "rings-v1+stripe-v1"
-METHODS = ("rings", "stripe")
+METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1"
+#: auto (default): the soft-rule tables where they apply (guf.vision.render_table), else rings;
+#: table: the same, but a scene the tables do not cover is an error; soft: the adaptive soft rule
+#: (guf.vision.render_soft) at every pose (accurate, slow); rings, stripe: the fast approximate rules
+METHODS = ("auto", "table", "soft", "rings", "stripe")
 
 
 def split_components(sc: SceneArrays, stripe_mask: np.ndarray) -> tuple[SceneArrays, SceneArrays]:
@@ -463,21 +466,41 @@ class Renderer:
     stripe_arrays: SceneArrays | None = None
     stripe_rules: object = None
     stripe_pairs: np.ndarray | None = None
+    table: object = None
+    soft: object = None
 
     @classmethod
     def of(cls, eye: Eye, scene: Scene, rings=DEFAULT_RINGS,
-           prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION, method: str = "rings") -> "Renderer":
+           prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION, method: str = "auto",
+           table_cache: bool = True, workers: int | None = None) -> "Renderer":
+        """method: see METHODS. The table (auto, table) is filled lazily and kept in $GUF_CACHE_DIR
+        (``table_cache=False``: memory only) by ``workers`` threads (default: every core)."""
         if method not in METHODS:
             raise GufError(f"unknown render method {method!r}: choose one of {', '.join(METHODS)}")
+        from guf.vision import render_soft as rsoft
         from guf.vision import render_stripe as rs
+        from guf.vision import render_table as rt
 
         a = scene.arrays()
+        table = soft = None
+        if method in ("auto", "table"):
+            if rt.layout_of(a) is not None:
+                table = rt.CorridorTable(eye, scene, cache=table_cache, workers=workers)
+            elif method == "table":
+                raise GufError(f"render method 'table': scene {scene.name!r} is not a floor or a corridor of "
+                               "planes along x (use 'auto', 'soft' or 'rings')")
+        if method == "soft":
+            if not rsoft.supported(a):
+                raise GufError(f"render method 'soft' covers scenes of planes with at most {rsoft.MAX_COMPONENTS} "
+                               f"texture components; scene {scene.name!r} is not one")
+            soft = rsoft.AdaptiveSoft.of(eye)
         rest, stripe = split_components(a, stripe_components(a, method))
         if stripe.comp.shape[0] == 0:
             stripe, rules, pairs = None, None, None
         else:
             rules, pairs = rs.StripeRules.of(eye.sigma_rad), rs._pairs(stripe)
-        return cls(eye, scene, Sampling.of(eye, rings, prefilter_fraction), a, method, rest, stripe, rules, pairs)
+        return cls(eye, scene, Sampling.of(eye, rings, prefilter_fraction), a, method, rest, stripe, rules, pairs,
+                   table, soft)
 
     def _args(self):
         a = self.ring_arrays
@@ -497,6 +520,12 @@ class Renderer:
             self.scene.check_pose(p)  # the slow path names the problem (and passes the rare pose on a margin)
         R = np.ascontiguousarray(R_WE, dtype=float)
         out = np.empty(self.eye.n_receptors) if out is None else out
+        if self.table is not None and self.table.covers(p, R):
+            return self.table.render(p, out)
+        if self.soft is not None:
+            from guf.vision.render_soft import render_soft
+
+            return render_soft(self.soft, self.arrays, p, R, out)
         (D, W, s2), sc = self._args()
         render_kernel(D, W, s2, R, p, *sc, out)
         if self.stripe_arrays is not None:
@@ -508,6 +537,8 @@ class Renderer:
         return out
 
     def render_reference(self, p_W_mm, R_WE) -> np.ndarray:
+        """The numpy twin of the fallback rules (rings and stripe; the table and the soft rule have their
+        own twins in guf.vision.render_soft)."""
         v = render_reference(self.sampling, self.ring_arrays, p_W_mm, R_WE)
         if self.stripe_arrays is not None:
             from guf.vision import render_stripe as rs

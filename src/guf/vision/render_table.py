@@ -1,0 +1,400 @@
+"""Fast rendering in x-invariant scenes: tables of the soft-rule integrals over the cross-section.
+
+In the paper's corridor (a floor and two parallel walls along x, no ceiling) or over a lone floor,
+with the head level and heading along +x (the paper's longitudinal flight: R_WE = I), the
+receptors' integrals (guf.vision.render_soft) depend on the eye's position only through
+
+* the global phase k.p + phase of each texture component, which is factored out exactly
+  (the receptor reads M + sum_c amp_c Re[exp(i (k_c.p + phase_c)) T_c]), and
+* the cross-section position (y, z), on which M and T_c depend smoothly.
+
+M and T_c are tabulated per receptor on a grid in zeta = ln(z - z_floor) and
+eta = ln(g_right / g_left) (the logs of the gaps: the steps are relative, fine near a surface,
+where the view changes fastest, and coarse far from it; a floor alone has no eta), and
+interpolated by cubic Lagrange polynomials (4 x 4 nodes). Grid nodes are computed on first use by
+the adaptive soft rule (guf.vision.render_soft.AdaptiveSoft) on worker threads, kept in memory and
+in $GUF_CACHE_DIR (one file per node, written atomically), so the table fills only where the fly
+goes and later runs load it. A frame is then ~16 x 7 multiply-adds and one sincos per component
+per receptor: >= 5000 frames/s on one core (benchmarks/bench_eye.py).
+
+Exactness: at a grid node the table returns the adaptive soft rule's values (to rounding); between
+nodes the cubic interpolation error is measured in docs/vision.md. Poses outside the grid (closer
+than Z_MIN_MM to the floor or GAP_MIN_MM to a wall, above Z_MAX_MM) and any other attitude are
+rendered by the renderer's fallback (guf.vision.render.Renderer).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from guf.errors import GufError
+from guf.vision.render_soft import SOFT_TAG, AdaptiveSoft, MAX_COMPONENTS
+from guf.vision.scene import KIND_PLANE, SceneArrays
+
+#: grid steps: in zeta (the relative change of the height between nodes, below Z_KNEE_MM; above it the
+#: step is TABLE_STEP x Z_KNEE_MM, so that the texture's phase moves little between nodes) and in eta
+TABLE_STEP = 0.04
+ETA_STEP = 0.02
+Z_KNEE_MM = 25.0
+Z_MIN_MM = 1.0
+Z_MAX_MM = 2000.0
+GAP_MIN_MM = 1.0
+#: attitude tolerance: R_WE must equal the identity to this (max abs entry)
+ATTITUDE_TOL = 1e-12
+TABLE_TAG = "table-v1"
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Geometry of an x-invariant scene: the floor's height, and for a corridor the walls' y."""
+
+    kind: str  # "floor" or "corridor"
+    z_floor: float
+    y_left: float = math.nan
+    y_right: float = math.nan
+
+    @property
+    def width(self) -> float:
+        return self.y_left - self.y_right
+
+
+def layout_of(sc: SceneArrays) -> Layout | None:
+    """The layout of a scene the table covers (a floor, or a floor between two walls along x, planes only,
+    at most MAX_COMPONENTS texture components), else None."""
+    if not np.all(sc.kind == KIND_PLANE) or sc.comp.shape[0] > MAX_COMPONENTS:
+        return None
+    n = sc.geom[:, 0:3]
+    floor = [i for i in range(sc.kind.size) if np.allclose(n[i], (0, 0, 1), atol=0, rtol=0)]
+    left = [i for i in range(sc.kind.size) if np.array_equal(n[i], (0.0, -1.0, 0.0))]
+    right = [i for i in range(sc.kind.size) if np.array_equal(n[i], (0.0, 1.0, 0.0))]
+    if len(floor) != 1:
+        return None
+    z0 = float(sc.geom[floor[0], 3])
+    if sc.kind.size == 1:
+        return Layout("floor", z0)
+    if sc.kind.size == 3 and len(left) == 1 and len(right) == 1:
+        yl, yr = -float(sc.geom[left[0], 3]), float(sc.geom[right[0], 3])
+        if yl - yr > 2 * GAP_MIN_MM:
+            return Layout("corridor", z0, yl, yr)
+    return None
+
+
+@njit(cache=True)
+def _lagrange4(u, out):
+    """Cubic Lagrange weights of nodes -1, 0, 1, 2 at u in [0, 1] (out (4,))."""
+    out[0] = -u * (u - 1.0) * (u - 2.0) / 6.0
+    out[1] = (u + 1.0) * (u - 1.0) * (u - 2.0) / 2.0
+    out[2] = -(u + 1.0) * u * (u - 2.0) / 2.0
+    out[3] = (u + 1.0) * u * (u - 1.0) / 6.0
+    return out
+
+
+@njit(cache=True)
+def table_kernel(pool, slots, weights, p_W, geom, cstart, comp, tau, acc, out):
+    """out (n,) = sum_q weights[q] pool[slots[q]] combined with the components' phases.
+
+    pool (P, n, 1 + 2C): per grid node and receptor M, then Re S_c, Im S_c, S_c = T_c exp(-i g_c tau_rc)
+    (g_c the gap to the component's plane, tau (n, C) the receptors' reference phase rates); acc work."""
+    n = pool.shape[1]
+    m = pool.shape[2]
+    C = comp.shape[0]
+    for r in range(n):
+        for c in range(m):
+            acc[r, c] = 0.0
+    for q in range(slots.shape[0]):
+        w = weights[q]
+        if w == 0.0:
+            continue
+        blk = pool[slots[q]]
+        for r in range(n):
+            for c in range(m):
+                acc[r, c] += w * blk[r, c]
+    kp = np.empty(C)
+    g = np.empty(C)
+    for i in range(cstart.shape[0] - 1):
+        gi = p_W[0] * geom[i, 0] + p_W[1] * geom[i, 1] + p_W[2] * geom[i, 2] - geom[i, 3]
+        for j in range(cstart[i], cstart[i + 1]):
+            kp[j] = (comp[j, 0] * (p_W[0] * geom[i, 4] + p_W[1] * geom[i, 5] + p_W[2] * geom[i, 6])
+                     + comp[j, 1] * (p_W[0] * geom[i, 7] + p_W[1] * geom[i, 8] + p_W[2] * geom[i, 9]) + comp[j, 3])
+            g[j] = gi
+    for r in range(n):
+        v = acc[r, 0]
+        for j in range(C):
+            sr = acc[r, 1 + 2 * j]
+            si = acc[r, 2 + 2 * j]
+            if sr == 0.0 and si == 0.0:
+                continue  # the receptor never sees this component's plane
+            ph = kp[j] + g[j] * tau[r, j]
+            v += comp[j, 2] * (math.cos(ph) * sr - math.sin(ph) * si)
+        out[r] = v
+    return out
+
+
+def reference_phase_rates(rule, sc: SceneArrays) -> np.ndarray:
+    """tau (n, C): per receptor and component the Gaussian-weighted mean, over the rule's nodes that face
+    the component's plane (-n.d >= 0.1), of the ray's phase rate (k.d) / (-n.d) (rad/mm), else 0. A fixed
+    function of the eye (the head is level, heading +x): the tables store T exp(-i g tau), whose phase
+    varies with the pose only through what the rate misses, so coarse nodes suffice."""
+    D = rule.directions_E()
+    tau = np.zeros((D.shape[0], sc.comp.shape[0]))
+    for i in range(sc.kind.size):
+        n = sc.geom[i, 0:3]
+        nd = -(D @ n)
+        ok = nd >= 0.1
+        w = rule.weights[None, :] * ok
+        den = w.sum(axis=1)
+        for j in range(sc.comp_start[i], sc.comp_start[i + 1]):
+            k3 = sc.comp[j, 0] * sc.geom[i, 4:7] + sc.comp[j, 1] * sc.geom[i, 7:10]
+            rate = np.where(ok, (D @ k3) / np.where(ok, nd, 1.0), 0.0)
+            tau[:, j] = np.where(den > 0, (rate * w).sum(axis=1) / np.where(den > 0, den, 1.0), 0.0)
+    return np.ascontiguousarray(tau)
+
+
+class CorridorTable:
+    """The lazily filled table of one eye in one x-invariant scene (module docstring).
+
+    ``covers(p, R)``: the table applies; ``render(p, out)``: receptor values (n,). ``workers`` threads
+    compute missing nodes (default: the machine's cores); ``cache=False`` keeps them in memory only.
+    """
+
+    def __init__(self, eye, scene, step: float = TABLE_STEP, adaptive: AdaptiveSoft | None = None,
+                 cache: bool = True, workers: int | None = None):
+        sc = scene.arrays() if hasattr(scene, "arrays") else scene
+        lay = layout_of(sc)
+        if lay is None:
+            raise GufError("the eye table covers a floor, or a floor between two walls along x (planes only, "
+                           f"at most {MAX_COMPONENTS} texture components); scene {getattr(scene, 'name', '?')!r} is neither")
+        if not (0.005 <= step <= 0.2):
+            raise GufError(f"eye table step must lie in [0.005, 0.2], got {step}")
+        self.eye, self.arrays, self.layout, self.step = eye, sc, lay, float(step)
+        self.adaptive = adaptive or AdaptiveSoft.of(eye)
+        self.n = eye.n_receptors
+        self.width = 1 + 2 * sc.comp.shape[0]
+        self.zeta0 = self._zeta(Z_MIN_MM)
+        self.nz = int(math.ceil((self._zeta(Z_MAX_MM) - self.zeta0) / self.step)) + 1
+        self.estep = ETA_STEP
+        if lay.kind == "corridor":
+            emax = math.log((lay.width - GAP_MIN_MM) / GAP_MIN_MM)
+            self.ne_half = int(math.floor(emax / self.estep))
+            self.ne = 2 * self.ne_half + 1
+        else:
+            self.ne_half, self.ne = 0, 1
+        self.slot = np.full((self.nz, self.ne), -1, np.int64)
+        self.pool = np.empty((16, self.n, self.width))
+        self.used = 0
+        self.workers = int(workers or os.cpu_count() or 1)
+        self.cache = cache
+        self._lock = threading.Lock()
+        self._acc = np.empty((self.n, self.width))
+        self._w = np.empty(16)
+        self._s = np.empty(16, np.int64)
+        self._wz = np.empty(4)
+        self._we = np.empty(4)
+        self.built = 0  # nodes computed by this process (not loaded)
+        self.tau = reference_phase_rates(self.adaptive.rules[0], sc)
+        self._plane_of = np.repeat(np.arange(sc.kind.size), np.diff(sc.comp_start))
+        self.key = self._key()
+
+    # ---------------------------------------------------------------- geometry
+    def _key(self) -> str:
+        h = hashlib.sha256()
+        a = self.arrays
+        for x in (self.eye.directions_E, a.kind, a.geom, a.mean, a.comp_start, a.comp):
+            h.update(np.ascontiguousarray(x).tobytes())
+        ad = self.adaptive
+        h.update(repr((TABLE_TAG, SOFT_TAG, float(a.background), self.eye.acceptance_deg, self.step, ETA_STEP, Z_KNEE_MM,
+                       Z_MIN_MM, Z_MAX_MM, GAP_MIN_MM, ad.tol, [(r.n_grid, r.extent, r.cells) for r in ad.rules])).encode())
+        return h.hexdigest()[:20]
+
+    @staticmethod
+    def _zeta(h: float) -> float:
+        """The height coordinate: ln(h / knee) below the knee, (h - knee) / knee above (C1 at the knee)."""
+        return math.log(h / Z_KNEE_MM) if h <= Z_KNEE_MM else (h - Z_KNEE_MM) / Z_KNEE_MM
+
+    @staticmethod
+    def _height(zeta: float) -> float:
+        return Z_KNEE_MM * math.exp(zeta) if zeta <= 0.0 else Z_KNEE_MM * (1.0 + zeta)
+
+    def node_pose(self, k: int, m: int) -> np.ndarray:
+        """The eye position (mm) of grid node (k, m), at x = 0."""
+        lay = self.layout
+        z = lay.z_floor + self._height(self.zeta0 + k * self.step)
+        if lay.kind == "floor":
+            return np.array([0.0, 0.0, z])
+        eta = (m - self.ne_half) * self.estep
+        g_left = lay.width / (1.0 + math.exp(eta))
+        return np.array([0.0, lay.y_left - g_left, z])
+
+    def coords(self, p) -> tuple[float, float]:
+        """(u, v): the grid coordinates (fractional node indices) of position p."""
+        lay = self.layout
+        u = (self._zeta(p[2] - lay.z_floor) - self.zeta0) / self.step
+        if lay.kind == "floor":
+            return u, 0.0
+        return u, math.log((p[1] - lay.y_right) / (lay.y_left - p[1])) / self.estep + self.ne_half
+
+    def covers(self, p, R) -> bool:
+        lay = self.layout
+        if abs(R[0, 0] - 1.0) + abs(R[1, 1] - 1.0) + abs(R[2, 2] - 1.0) > ATTITUDE_TOL or \
+                abs(R[0, 1]) + abs(R[0, 2]) + abs(R[1, 0]) + abs(R[1, 2]) + abs(R[2, 0]) + abs(R[2, 1]) > ATTITUDE_TOL:
+            return False
+        dz = p[2] - lay.z_floor
+        if not (Z_MIN_MM <= dz <= Z_MAX_MM):
+            return False
+        if lay.kind == "corridor":
+            gl, gr = lay.y_left - p[1], p[1] - lay.y_right
+            if gl < GAP_MIN_MM or gr < GAP_MIN_MM:
+                return False
+            v = math.log(gr / gl) / self.estep + self.ne_half
+            if not (0.0 <= v <= self.ne - 1):
+                return False
+        return True
+
+    @staticmethod
+    def _stencil(u: float, n: int):
+        """First node of the 4-node stencil and the local coordinate, one-sided at the ends."""
+        i = min(max(int(math.floor(u)), 1), n - 3) - 1
+        return i, u - (i + 1)
+
+    # ---------------------------------------------------------------- nodes
+    def _file(self, k: int, m: int) -> Path:
+        from guf.averaged import cache_dir
+
+        return cache_dir() / "eye-tables" / self.key / f"{k}_{m}.npy"
+
+    def compute_node(self, k: int, m: int) -> np.ndarray:
+        """The table entry (n, 1 + 2C) of node (k, m) by the adaptive soft rule: M, Re S, Im S."""
+        p = self.node_pose(k, m)
+        M, T = self.adaptive.integrals(self.arrays, p, np.eye(3))
+        a = self.arrays
+        gap = (a.geom[:, 0:3] @ p - a.geom[:, 3])[self._plane_of]
+        T = T * np.exp(-1j * gap[None, :] * self.tau)
+        out = np.empty((self.n, self.width))
+        out[:, 0] = M
+        out[:, 1::2] = T.real
+        out[:, 2::2] = T.imag
+        return out
+
+    def _load(self, f: Path):
+        if f.is_file():
+            try:
+                a = np.load(f)
+                if a.shape == (self.n, self.width) and np.all(np.isfinite(a)):
+                    return a
+            except (OSError, ValueError):
+                pass  # a damaged entry is recomputed
+        return None
+
+    def _load_or_compute(self, k: int, m: int) -> np.ndarray:
+        if not self.cache:
+            self.built += 1
+            return self.compute_node(k, m)
+        f = self._file(k, m)
+        a = self._load(f)
+        if a is not None:
+            return a
+        # one process computes a node at a time; the others wait for it and load it (advisory lock,
+        # released by the system if the holder dies)
+        import fcntl
+
+        try:
+            f.parent.mkdir(parents=True, exist_ok=True)
+            lk = open(f.with_suffix(".lock"), "a")
+        except OSError:
+            lk = None  # a read-only cache: compute without sharing
+        try:
+            if lk is not None:
+                fcntl.flock(lk, fcntl.LOCK_EX)
+                a = self._load(f)
+                if a is not None:
+                    return a
+            return self._compute_and_store(k, m, f)
+        finally:
+            if lk is not None:
+                lk.close()
+
+    def _compute_and_store(self, k: int, m: int, f: Path) -> np.ndarray:
+        a = self.compute_node(k, m)
+        self.built += 1
+        from guf.io import _atomic
+
+        def w(tmp):
+            with open(tmp, "wb") as fh:
+                np.save(fh, a)
+
+        try:
+            _atomic(f, w)
+        except OSError:
+            pass  # a read-only cache still renders
+        return a
+
+    def ensure(self, nodes) -> None:
+        """Fill the grid nodes [(k, m), ...] that are missing."""
+        with self._lock:
+            todo = [(k, m) for k, m in dict.fromkeys(nodes) if self.slot[k, m] < 0]
+            if not todo:
+                return
+            if self.workers > 1 and len(todo) > 1:
+                with ThreadPoolExecutor(max_workers=min(self.workers, len(todo))) as ex:
+                    blocks = list(ex.map(lambda km: self._load_or_compute(*km), todo))
+            else:
+                blocks = [self._load_or_compute(k, m) for k, m in todo]
+            need = self.used + len(todo)
+            if need > self.pool.shape[0]:
+                grown = np.empty((max(need, 2 * self.pool.shape[0]), self.n, self.width))
+                grown[:self.used] = self.pool[:self.used]
+                self.pool = grown
+            for (k, m), b in zip(todo, blocks):
+                self.pool[self.used] = b
+                self.slot[k, m] = self.used
+                self.used += 1
+
+    def fill(self, z_range_mm, y_range_mm=(0.0, 0.0)) -> int:
+        """Pre-compute every node a pose in the box z_range x y_range needs; returns the count computed."""
+        lo = np.array([0.0, y_range_mm[0], z_range_mm[0]])
+        hi = np.array([0.0, y_range_mm[1], z_range_mm[1]])
+        u0, v0 = self.coords(lo)
+        u1, v1 = self.coords(hi)
+        ks = range(max(int(math.floor(min(u0, u1))) - 1, 0), min(int(math.floor(max(u0, u1))) + 3, self.nz))
+        ms = range(max(int(math.floor(min(v0, v1))) - 1, 0), min(int(math.floor(max(v0, v1))) + 3, self.ne)) \
+            if self.ne > 1 else range(1)
+        before = self.built
+        self.ensure([(k, m) for k in ks for m in ms])
+        return self.built - before
+
+    # ---------------------------------------------------------------- frames
+    def render(self, p, out: np.ndarray) -> np.ndarray:
+        """Receptor values (n,) at position p (covers(p, I) must hold)."""
+        u, v = self.coords(p)
+        k0, tu = self._stencil(u, self.nz)
+        _lagrange4(tu, self._wz)
+        if self.ne > 1:
+            m0, tv = self._stencil(v, self.ne)
+            _lagrange4(tv, self._we)
+            ms = range(m0, m0 + 4)
+        else:
+            m0 = 0
+            self._we[:] = (1.0, 0.0, 0.0, 0.0)
+            ms = range(1)
+        blk = self.slot[k0:k0 + 4, m0:m0 + (4 if self.ne > 1 else 1)]
+        if blk.min() < 0:
+            self.ensure([(k, m) for k in range(k0, k0 + 4) for m in ms])
+            blk = self.slot[k0:k0 + 4, m0:m0 + (4 if self.ne > 1 else 1)]
+        q = 0
+        for a in range(4):
+            for b in range(blk.shape[1]):
+                self._s[q] = blk[a, b]
+                self._w[q] = self._wz[a] * self._we[b]
+                q += 1
+        a = self.arrays
+        return table_kernel(self.pool, self._s[:q], self._w[:q], p, a.geom, a.comp_start, a.comp, self.tau,
+                            self._acc, out)
