@@ -13,7 +13,7 @@ from guf.vision.render import Renderer
 from guf.vision.render_soft import (AdaptiveSoft, SoftRule, render_soft, render_soft_reference,
                                     soft_integrals_reference)
 from guf.vision.render_table import CorridorTable, layout_of
-from guf.vision.scene import arena, corridor, floor, noise_corridor
+from guf.vision.scene import arena, corridor, floor, noise_corridor, walls
 
 EYE = Eye.icosphere()
 I3 = np.eye(3)
@@ -60,7 +60,10 @@ def test_layouts():
     assert layout_of(corridor().arrays()).kind == "corridor"
     assert layout_of(corridor(width_mm=60.0).arrays()).width == 60.0
     assert layout_of(floor(20.0).arrays()).kind == "floor"
-    for sc in (corridor(ceiling_height_mm=100.0), arena(), noise_corridor(seed=1)):
+    assert layout_of(walls().arrays()).kind == "walls"
+    lay = layout_of(corridor(ceiling_height_mm=100.0).arrays())
+    assert lay.kind == "corridor with ceiling" and lay.height == 100.0
+    for sc in (arena(), noise_corridor(seed=1)):  # a cylinder; 192 noise components
         assert layout_of(sc.arrays()) is None, sc.name
 
 
@@ -114,7 +117,7 @@ def test_renderer_falls_back_outside_the_table():
 def test_render_method_errors():
     with pytest.raises(GufError, match="unknown render method 'exact'"):
         Renderer.of(EYE, corridor(), method="exact")
-    with pytest.raises(GufError, match="render method 'table': scene 'arena'"):
+    with pytest.raises(GufError, match="render method 'table': scene 'arena' is not made of planes along x"):
         Renderer.of(EYE, arena(), method="table")
     with pytest.raises(GufError, match="render method 'soft' covers scenes of planes"):
         Renderer.of(EYE, arena(), method="soft")

@@ -487,8 +487,8 @@ class Renderer:
             if rt.layout_of(a) is not None:
                 table = rt.CorridorTable(eye, scene, cache=table_cache, workers=workers)
             elif method == "table":
-                raise GufError(f"render method 'table': scene {scene.name!r} is not a floor or a corridor of "
-                               "planes along x (use 'auto', 'soft' or 'rings')")
+                raise GufError(f"render method 'table': scene {scene.name!r} is not made of planes along x (a floor, "
+                               "optionally a ceiling, two walls or none; use 'auto', 'soft' or 'rings')")
         if method == "soft":
             if not rsoft.supported(a):
                 raise GufError(f"render method 'soft' covers scenes of planes with at most {rsoft.MAX_COMPONENTS} "

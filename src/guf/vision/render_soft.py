@@ -46,7 +46,7 @@ from guf.vision.render_stripe import _FA, _FL, _SQRT2, _wofz, _wofz_np
 from guf.vision.scene import KIND_PLANE, SceneArrays
 
 #: the rule's version, part of the eye tables' cache keys (guf.vision.render_table)
-SOFT_TAG = "soft-v2"
+SOFT_TAG = "soft-v3"
 DEFAULT_GRID = 25
 DEFAULT_EXTENT = 4.0
 DEFAULT_CELLS = 1.5
@@ -414,23 +414,43 @@ def combine_reference(M, T, p_W_mm, sc: SceneArrays) -> np.ndarray:
 #: the adaptive rule's grids (nodes across +-extent sigma_g) and its tolerance (units of the contrast x mean)
 ADAPTIVE_LEVELS = (21, 41, 81, 161, 241)
 ADAPTIVE_TOL = 1e-3
+#: receptors within this many sigma of a stripe vanishing point go to the third grid at least
+POLE_RADIUS_SIGMA = 5.0
 
 
 @dataclass(frozen=True, eq=False)
 class AdaptiveSoft:
     """The soft rule on a ladder of grids, per receptor: every receptor on the first two, and a receptor
     moves to the next finer grid while its last two grids differ by more than ``tol`` (in units of the
-    texture amplitude, |dM| + sum_c amp_c |dT_c|, a bound over the components' phases). The finest
-    grid's value is kept."""
+    texture amplitude, |dM| + sum_c amp_c |dT_c|, a bound over the components' phases); receptors within
+    POLE_RADIUS_SIGMA of a stripe vanishing point go to the third grid regardless. The finest grid's
+    value is kept."""
 
     rules: tuple
     tol: float
+    sigma: float
 
     @classmethod
     def of(cls, eye, levels=ADAPTIVE_LEVELS, tol: float = ADAPTIVE_TOL, cells: float = DEFAULT_CELLS):
         if len(levels) < 2:
             raise GufError(f"adaptive soft rule: at least two grids, got {levels!r}")
-        return cls(tuple(SoftRule.of(eye, int(n), cells=cells) for n in levels), float(tol))
+        return cls(tuple(SoftRule.of(eye, int(n), cells=cells) for n in levels), float(tol), float(eye.sigma_rad))
+
+    def near_vanishing_points(self, sc: SceneArrays, R_WE, radius_sigma: float = POLE_RADIUS_SIGMA) -> np.ndarray:
+        """Receptors (bool (n,)) whose axis lies within radius_sigma of a texture component's stripe
+        vanishing point, n x k_hat (both signs, on the plane's horizon)."""
+        d = self.rules[0].frames_E[:, 0, :] @ np.asarray(R_WE, float).T
+        near = np.zeros(d.shape[0], bool)
+        c = math.cos(radius_sigma * self.sigma)
+        for i in range(sc.kind.size):
+            n = sc.geom[i, 0:3]
+            for j in range(sc.comp_start[i], sc.comp_start[i + 1]):
+                k3 = sc.comp[j, 0] * sc.geom[i, 4:7] + sc.comp[j, 1] * sc.geom[i, 7:10]
+                a = np.cross(n, k3)
+                na = np.linalg.norm(a)
+                if sc.comp[j, 2] != 0.0 and na > 0:
+                    near |= np.abs(d @ (a / na)) >= c
+        return near
 
     def integrals(self, sc: SceneArrays, p_W_mm, R_WE, stats: list | None = None):
         """(M (n,), T (n, C) complex) at pose p_W_mm, R_WE (see :func:`soft_integrals`)."""
@@ -451,7 +471,9 @@ class AdaptiveSoft:
         amp = np.abs(sc.comp[:, 2])
         d = np.abs(M1 - M0) + (np.abs(T1 - T0) * amp).sum(axis=1)
         unit = max(float(np.max(amp, initial=0.0)), 1e-300)
-        rows = np.nonzero(d > self.tol * unit)[0]
+        # the two coarse grids can agree by both missing the fan of stripes at a vanishing point:
+        # receptors near one go to the third grid regardless
+        rows = np.nonzero((d > self.tol * unit) | self.near_vanishing_points(sc, R))[0]
         counts = [int(rows.size)]
         for rule in self.rules[2:]:
             if rows.size == 0:

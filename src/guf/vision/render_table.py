@@ -55,37 +55,66 @@ TABLE_TAG = "table-v1"
 
 @dataclass(frozen=True)
 class Layout:
-    """Geometry of an x-invariant scene: the floor's height, and for a corridor the walls' y."""
+    """Geometry of an x-invariant scene: the heights of its floor and ceiling and the y of its walls
+    (nan where there is none). The vertical coordinate is the floor's height (a floor alone) or the
+    log-ratio of the gaps to floor and ceiling; the lateral one the log-ratio of the gaps to the walls."""
 
-    kind: str  # "floor" or "corridor"
-    z_floor: float
+    z_floor: float = math.nan
+    z_ceiling: float = math.nan
     y_left: float = math.nan
     y_right: float = math.nan
+
+    @property
+    def vertical(self) -> str:
+        if math.isnan(self.z_floor):
+            return "none"
+        return "floor" if math.isnan(self.z_ceiling) else "floor-ceiling"
+
+    @property
+    def lateral(self) -> bool:
+        return not math.isnan(self.y_left)
+
+    @property
+    def height(self) -> float:
+        return self.z_ceiling - self.z_floor
 
     @property
     def width(self) -> float:
         return self.y_left - self.y_right
 
+    @property
+    def kind(self) -> str:
+        return {("floor", False): "floor", ("floor", True): "corridor", ("floor-ceiling", True): "corridor with ceiling",
+                ("floor-ceiling", False): "floor and ceiling", ("none", True): "walls"}[(self.vertical, self.lateral)]
+
 
 def layout_of(sc: SceneArrays) -> Layout | None:
-    """The layout of a scene the table covers (a floor, or a floor between two walls along x, planes only,
-    at most MAX_COMPONENTS texture components), else None."""
-    if not np.all(sc.kind == KIND_PLANE) or sc.comp.shape[0] > MAX_COMPONENTS:
+    """The layout of a scene the table covers, else None: planes only (at most MAX_COMPONENTS texture
+    components) among a floor (normal +z), a ceiling (-z, with a floor), a left (-y) and a right wall (+y,
+    both or neither)."""
+    if sc.kind.size == 0 or not np.all(sc.kind == KIND_PLANE) or sc.comp.shape[0] > MAX_COMPONENTS:
         return None
-    n = sc.geom[:, 0:3]
-    floor = [i for i in range(sc.kind.size) if np.allclose(n[i], (0, 0, 1), atol=0, rtol=0)]
-    left = [i for i in range(sc.kind.size) if np.array_equal(n[i], (0.0, -1.0, 0.0))]
-    right = [i for i in range(sc.kind.size) if np.array_equal(n[i], (0.0, 1.0, 0.0))]
-    if len(floor) != 1:
+    roles = {(0.0, 0.0, 1.0): "floor", (0.0, 0.0, -1.0): "ceiling", (0.0, -1.0, 0.0): "left", (0.0, 1.0, 0.0): "right"}
+    seen = {}
+    for i in range(sc.kind.size):
+        r = roles.get(tuple(float(x) for x in sc.geom[i, 0:3]))
+        if r is None or r in seen:
+            return None
+        seen[r] = i
+    if ("ceiling" in seen and "floor" not in seen) or (("left" in seen) != ("right" in seen)):
         return None
-    z0 = float(sc.geom[floor[0], 3])
-    if sc.kind.size == 1:
-        return Layout("floor", z0)
-    if sc.kind.size == 3 and len(left) == 1 and len(right) == 1:
-        yl, yr = -float(sc.geom[left[0], 3]), float(sc.geom[right[0], 3])
-        if yl - yr > 2 * GAP_MIN_MM:
-            return Layout("corridor", z0, yl, yr)
-    return None
+    f = {}
+    if "floor" in seen:
+        f["z_floor"] = float(sc.geom[seen["floor"], 3])
+    if "ceiling" in seen:
+        f["z_ceiling"] = -float(sc.geom[seen["ceiling"], 3])
+        if f["z_ceiling"] - f["z_floor"] <= 2 * GAP_MIN_MM:
+            return None
+    if "left" in seen:
+        f["y_left"], f["y_right"] = -float(sc.geom[seen["left"], 3]), float(sc.geom[seen["right"], 3])
+        if f["y_left"] - f["y_right"] <= 2 * GAP_MIN_MM:
+            return None
+    return Layout(**f)
 
 
 @njit(cache=True)
@@ -171,18 +200,25 @@ class CorridorTable:
         sc = scene.arrays() if hasattr(scene, "arrays") else scene
         lay = layout_of(sc)
         if lay is None:
-            raise GufError("the eye table covers a floor, or a floor between two walls along x (planes only, "
-                           f"at most {MAX_COMPONENTS} texture components); scene {getattr(scene, 'name', '?')!r} is neither")
+            raise GufError("the eye table covers scenes of planes along x: a floor, optionally a ceiling above it, "
+                           f"and two walls or none (at most {MAX_COMPONENTS} texture components); scene "
+                           f"{getattr(scene, 'name', '?')!r} is not one")
         if not (0.005 <= step <= 0.2):
             raise GufError(f"eye table step must lie in [0.005, 0.2], got {step}")
         self.eye, self.arrays, self.layout, self.step = eye, sc, lay, float(step)
         self.adaptive = adaptive or AdaptiveSoft.of(eye)
         self.n = eye.n_receptors
         self.width = 1 + 2 * sc.comp.shape[0]
-        self.zeta0 = self._zeta(Z_MIN_MM)
-        self.nz = int(math.ceil((self._zeta(Z_MAX_MM) - self.zeta0) / self.step)) + 1
         self.estep = ETA_STEP
-        if lay.kind == "corridor":
+        if lay.vertical == "floor":
+            self.zeta0 = self._zeta(Z_MIN_MM)
+            self.nz = int(math.ceil((self._zeta(Z_MAX_MM) - self.zeta0) / self.step)) + 1
+        elif lay.vertical == "floor-ceiling":
+            self.nz_half = int(math.floor(math.log((lay.height - GAP_MIN_MM) / GAP_MIN_MM) / self.estep))
+            self.nz = 2 * self.nz_half + 1
+        else:
+            self.nz = 1
+        if lay.lateral:
             emax = math.log((lay.width - GAP_MIN_MM) / GAP_MIN_MM)
             self.ne_half = int(math.floor(emax / self.estep))
             self.ne = 2 * self.ne_half + 1
@@ -211,7 +247,7 @@ class CorridorTable:
         for x in (self.eye.directions_E, a.kind, a.geom, a.mean, a.comp_start, a.comp):
             h.update(np.ascontiguousarray(x).tobytes())
         ad = self.adaptive
-        h.update(repr((TABLE_TAG, SOFT_TAG, float(a.background), self.eye.acceptance_deg, self.step, ETA_STEP, Z_KNEE_MM,
+        h.update(repr((TABLE_TAG, SOFT_TAG, repr(self.layout), float(a.background), self.eye.acceptance_deg, self.step, ETA_STEP, Z_KNEE_MM,
                        Z_MIN_MM, Z_MAX_MM, GAP_MIN_MM, ad.tol, [(r.n_grid, r.extent, r.cells) for r in ad.rules])).encode())
         return h.hexdigest()[:20]
 
@@ -227,30 +263,40 @@ class CorridorTable:
     def node_pose(self, k: int, m: int) -> np.ndarray:
         """The eye position (mm) of grid node (k, m), at x = 0."""
         lay = self.layout
-        z = lay.z_floor + self._height(self.zeta0 + k * self.step)
-        if lay.kind == "floor":
-            return np.array([0.0, 0.0, z])
-        eta = (m - self.ne_half) * self.estep
-        g_left = lay.width / (1.0 + math.exp(eta))
-        return np.array([0.0, lay.y_left - g_left, z])
+        if lay.vertical == "floor":
+            z = lay.z_floor + self._height(self.zeta0 + k * self.step)
+        elif lay.vertical == "floor-ceiling":
+            z = lay.z_floor + lay.height / (1.0 + math.exp(-(k - self.nz_half) * self.estep))
+        else:
+            z = 0.0
+        y = lay.y_left - lay.width / (1.0 + math.exp((m - self.ne_half) * self.estep)) if lay.lateral else 0.0
+        return np.array([0.0, y, z])
 
     def coords(self, p) -> tuple[float, float]:
         """(u, v): the grid coordinates (fractional node indices) of position p."""
         lay = self.layout
-        u = (self._zeta(p[2] - lay.z_floor) - self.zeta0) / self.step
-        if lay.kind == "floor":
-            return u, 0.0
-        return u, math.log((p[1] - lay.y_right) / (lay.y_left - p[1])) / self.estep + self.ne_half
+        if lay.vertical == "floor":
+            u = (self._zeta(p[2] - lay.z_floor) - self.zeta0) / self.step
+        elif lay.vertical == "floor-ceiling":
+            u = math.log((p[2] - lay.z_floor) / (lay.z_ceiling - p[2])) / self.estep + self.nz_half
+        else:
+            u = 0.0
+        v = math.log((p[1] - lay.y_right) / (lay.y_left - p[1])) / self.estep + self.ne_half if lay.lateral else 0.0
+        return u, v
 
     def covers(self, p, R) -> bool:
         lay = self.layout
         if abs(R[0, 0] - 1.0) + abs(R[1, 1] - 1.0) + abs(R[2, 2] - 1.0) > ATTITUDE_TOL or \
                 abs(R[0, 1]) + abs(R[0, 2]) + abs(R[1, 0]) + abs(R[1, 2]) + abs(R[2, 0]) + abs(R[2, 1]) > ATTITUDE_TOL:
             return False
-        dz = p[2] - lay.z_floor
-        if not (Z_MIN_MM <= dz <= Z_MAX_MM):
-            return False
-        if lay.kind == "corridor":
+        if lay.vertical == "floor":
+            if not (Z_MIN_MM <= p[2] - lay.z_floor <= Z_MAX_MM):
+                return False
+        elif lay.vertical == "floor-ceiling":
+            hf, hc = p[2] - lay.z_floor, lay.z_ceiling - p[2]
+            if hf < GAP_MIN_MM or hc < GAP_MIN_MM or not (0.0 <= math.log(hf / hc) / self.estep + self.nz_half <= self.nz - 1):
+                return False
+        if lay.lateral:
             gl, gr = lay.y_left - p[1], p[1] - lay.y_right
             if gl < GAP_MIN_MM or gr < GAP_MIN_MM:
                 return False
@@ -364,7 +410,8 @@ class CorridorTable:
         hi = np.array([0.0, y_range_mm[1], z_range_mm[1]])
         u0, v0 = self.coords(lo)
         u1, v1 = self.coords(hi)
-        ks = range(max(int(math.floor(min(u0, u1))) - 1, 0), min(int(math.floor(max(u0, u1))) + 3, self.nz))
+        ks = range(max(int(math.floor(min(u0, u1))) - 1, 0), min(int(math.floor(max(u0, u1))) + 3, self.nz)) \
+            if self.nz > 1 else range(1)
         ms = range(max(int(math.floor(min(v0, v1))) - 1, 0), min(int(math.floor(max(v0, v1))) + 3, self.ne)) \
             if self.ne > 1 else range(1)
         before = self.built
@@ -375,22 +422,26 @@ class CorridorTable:
     def render(self, p, out: np.ndarray) -> np.ndarray:
         """Receptor values (n,) at position p (covers(p, I) must hold)."""
         u, v = self.coords(p)
-        k0, tu = self._stencil(u, self.nz)
-        _lagrange4(tu, self._wz)
+        if self.nz > 1:
+            k0, tu = self._stencil(u, self.nz)
+            _lagrange4(tu, self._wz)
+            nk = 4
+        else:
+            k0, nk = 0, 1
+            self._wz[:] = (1.0, 0.0, 0.0, 0.0)
         if self.ne > 1:
             m0, tv = self._stencil(v, self.ne)
             _lagrange4(tv, self._we)
-            ms = range(m0, m0 + 4)
+            nm = 4
         else:
-            m0 = 0
+            m0, nm = 0, 1
             self._we[:] = (1.0, 0.0, 0.0, 0.0)
-            ms = range(1)
-        blk = self.slot[k0:k0 + 4, m0:m0 + (4 if self.ne > 1 else 1)]
+        blk = self.slot[k0:k0 + nk, m0:m0 + nm]
         if blk.min() < 0:
-            self.ensure([(k, m) for k in range(k0, k0 + 4) for m in ms])
-            blk = self.slot[k0:k0 + 4, m0:m0 + (4 if self.ne > 1 else 1)]
+            self.ensure([(k, m) for k in range(k0, k0 + nk) for m in range(m0, m0 + nm)])
+            blk = self.slot[k0:k0 + nk, m0:m0 + nm]
         q = 0
-        for a in range(4):
+        for a in range(nk):
             for b in range(blk.shape[1]):
                 self._s[q] = blk[a, b]
                 self._w[q] = self._wz[a] * self._we[b]
