@@ -102,7 +102,7 @@ def make_vision_sensors(eye, scene, emd, set_point_m_s: float, dt_ms: float, hea
     from guf.vision import calibrate as cal
     from guf.vision.filters import fit_response
 
-    mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd)
+    mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd, render_method)
     if set_point_m_s > fit_x.v_max:
         raise EnvelopeError(f"{field}={set_point_m_s:g} is beyond the visual estimate's monotonic range in scene "
                             f"{scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate "

@@ -52,8 +52,11 @@ def vision_sensors(exp: "StepExperiment"):
     from guf.vision.eye import Eye
     from guf.vision.filters import corridor_for_vision
 
+    # as for configs (guf.experiments.configured.vision_sensors): 6 DOF keeps the ring rule for the whole
+    # flight, the eye's tables need the heading along +x
     return make_vision_sensors(Eye.icosphere(), corridor_for_vision(), EMDParams(), exp.speed_m_s,
-                               exp.vision_dt_ms, forward_lowpass_ms=exp.forward_lowpass_ms, field="speed_m_s")
+                               exp.vision_dt_ms, forward_lowpass_ms=exp.forward_lowpass_ms, field="speed_m_s",
+                               render_method="rings" if exp.six_dof else "auto")
 
 
 def after(res, ref, t0: float, period: float) -> dict:

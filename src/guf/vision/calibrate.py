@@ -54,8 +54,9 @@ def pair_response(wavelength, spacing, speed, h=1.0, c=0.4, tau=35.0, blur=0.0, 
 
 
 def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), average_ms: float = 600.0,
-              scene=None, figures: bool = True) -> dict:
-    """Calibrate in ``scene`` (default: the closed loop's corridor, :func:`corridor_for_vision`)."""
+              scene=None, figures: bool = True, render_method: str = "auto") -> dict:
+    """Calibrate in ``scene`` (default: the closed loop's corridor, :func:`corridor_for_vision`), rendering
+    by ``render_method`` (the closed loop's, so that its filters see the receptor values they were fitted on)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     eye = eye or Eye.icosphere()
@@ -63,7 +64,7 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
     mx.save(out / "m_x.npz")
     mz.save(out / "m_z.npz")
     sc = scene if scene is not None else corridor_for_vision()
-    ren = Renderer.of(eye, sc)
+    ren = Renderer.of(eye, sc, method=render_method)
     vx = np.linspace(0.0, 0.5, 21)
     runs = [record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
                    renderer=ren, keep_series=True) for v in vx]
@@ -118,7 +119,7 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
     return res
 
 
-def calibration_key(eye: Eye, scene, emd: EMDParams) -> str:
+def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto") -> str:
     """Identity of a calibration: a hash of the eye (directions, pairs, acceptance), the scene's arrays,
     the EMD parameters, the height and the renderer's method tag."""
     import hashlib
@@ -132,18 +133,19 @@ def calibration_key(eye: Eye, scene, emd: EMDParams) -> str:
     for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
         h.update(np.ascontiguousarray(x).tobytes())
     h.update(json.dumps([eye.acceptance_deg, float(a.background), asdict(emd), HEIGHT_MM,
-                         getattr(render, "METHOD_TAG", "rings-v1")], default=str).encode())
+                         getattr(render, "METHOD_TAG", "rings-v1")]
+                        + ([] if render_method == "auto" else [render_method]), default=str).encode())
     return h.hexdigest()[:16]
 
 
-def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams()):
-    """The calibration of (eye, scene, EMDs), computed once and kept in $GUF_CACHE_DIR:
+def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams(), render_method: str = "auto"):
+    """The calibration of (eye, scene, EMDs, render method), computed once and kept in $GUF_CACHE_DIR:
     (m_x, m_z, fit_x, fit_z, forward sweep dict)."""
     from guf.averaged import cache_dir
 
     eye = eye or Eye.icosphere()
     scene = scene if scene is not None else corridor_for_vision()
-    folder = cache_dir() / f"vision_calibration_{calibration_key(eye, scene, emd)}"
+    folder = cache_dir() / f"vision_calibration_{calibration_key(eye, scene, emd, render_method)}"
     if not (folder / "calibration.json").exists():
         # calibrate beside it and move it into place in one rename: concurrent workers never read half a folder
         import os
@@ -152,7 +154,7 @@ def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams()):
 
         tmp = folder.with_name(f".{folder.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
         try:
-            calibrate(tmp, eye=eye, emd=emd, scene=scene, figures=False)
+            calibrate(tmp, eye=eye, emd=emd, scene=scene, figures=False, render_method=render_method)
             try:
                 os.rename(tmp, folder)
             except OSError:  # another process got there first: its calibration is the same
