@@ -121,10 +121,9 @@ class SoftRule:
 # compiled kernel
 # --------------------------------------------------------------------------
 @njit(cache=True, inline="always")
-def _texture_acc(i, t, dx, dy, dz, geom, cstart, comp, s2, wgt, Tr, Vr, g, mode, hx, hy, hz, e, fl, fa):
+def _texture_acc(i, t, dx, dy, dz, geom, cstart, comp, s2, wgt, Tr, mode, hx, hy, hz, e, fl, fa):
     """Add wgt x (blurred texture of plane i along d at distance t, without the global phase) to Tr.
 
-    Vr gets the same terms times the phase rate tau = t (k.d) / g (rad/mm) of the ray (g the gap).
     mode 0: the whole blob; 1: the blob's part before a boundary with another plane at tangent distance
     e >= 0 along the unit tangent h (towards the boundary); 2: its part beyond it; 3 (4): the blob's
     part before (beyond) a boundary where the plane's texture frequency diverges (its own horizon, or
@@ -197,15 +196,13 @@ def _texture_acc(i, t, dx, dy, dz, geom, cstart, comp, s2, wgt, Tr, Vr, g, mode,
             else:
                 f = far
         Tr[j] += f
-        Vr[j] += f * (t * kdd / g)
 
 
 @njit(cache=True, nogil=True)
 def soft_integrals(nodes, weights, s, frames_E, rows, R_WE, p_W, kind, geom, mean, cstart, comp, background,
-                   fl, fa, M, T, V):
-    """Per-receptor integrals into M (n,), T (n, C) complex (module docstring) and V (n, C) complex,
-    T's terms weighted by their phase rate along the ray (tau = (k.d) / (-n.d), rad/mm; so that
-    dT/dg = i V at a fixed mask, g the gap), for the receptors ``rows`` only; planes only."""
+                   fl, fa, M, T):
+    """Per-receptor integrals into M (n,) and T (n, C) complex (module docstring), for the receptors
+    ``rows`` only (the others are left as they are); planes only."""
     n = frames_E.shape[0]
     K = nodes.shape[0]
     S = kind.shape[0]
@@ -226,10 +223,8 @@ def soft_integrals(nodes, weights, s, frames_E, rows, R_WE, p_W, kind, geom, mea
                 F[a, c] = R_WE[c, 0] * frames_E[r, a, 0] + R_WE[c, 1] * frames_E[r, a, 1] + R_WE[c, 2] * frames_E[r, a, 2]
         Mr = 0.0
         Tr = T[r]
-        Vr = V[r]
         for j in range(Tr.shape[0]):
             Tr[j] = 0.0
-            Vr[j] = 0.0
         for k in range(K):
             c0, c1, c2 = nodes[k, 0], nodes[k, 1], nodes[k, 2]
             dx = c0 * F[0, 0] + c1 * F[1, 0] + c2 * F[2, 0]
@@ -268,7 +263,7 @@ def soft_integrals(nodes, weights, s, frames_E, rows, R_WE, p_W, kind, geom, mea
             e = f0 / mp  # tangent distance to the boundary
             if e * inv_s_sqrt2 > EDGE_CUT:  # the blob is on one surface
                 Mr += wk * mean[best]
-                _texture_acc(best, 1.0 / wb, dx, dy, dz, geom, cstart, comp, s2, wk, Tr, Vr, gap[best], 0, 0.0, 0.0, 0.0, 0.0,
+                _texture_acc(best, 1.0 / wb, dx, dy, dz, geom, cstart, comp, s2, wk, Tr, 0, 0.0, 0.0, 0.0, 0.0,
                              fl, fa)
                 continue
             # unit tangent towards the boundary: -(m - (m.d) d) / |m_perp|
@@ -277,11 +272,11 @@ def soft_integrals(nodes, weights, s, frames_E, rows, R_WE, p_W, kind, geom, mea
             hz = -(mz - md * dz) / mp
             q = 0.5 * math.erfc(e * inv_s_sqrt2)  # the blob's share beyond the boundary
             Mr += wk * (1.0 - q) * mean[best]
-            _texture_acc(best, 1.0 / wb, dx, dy, dz, geom, cstart, comp, s2, wk, Tr, Vr, gap[best],
+            _texture_acc(best, 1.0 / wb, dx, dy, dz, geom, cstart, comp, s2, wk, Tr,
                          1 if sec >= 0 else 3, hx, hy, hz, e, fl, fa)
             if sec >= 0:
                 Mr += wk * q * mean[sec]
-                _texture_acc(sec, 1.0 / ws, dx, dy, dz, geom, cstart, comp, s2, wk, Tr, Vr, gap[sec], 2, hx, hy, hz, e, fl, fa)
+                _texture_acc(sec, 1.0 / ws, dx, dy, dz, geom, cstart, comp, s2, wk, Tr, 2, hx, hy, hz, e, fl, fa)
             else:
                 Mr += wk * q * background
         M[r] = Mr
@@ -461,7 +456,7 @@ class AdaptiveSoft:
 
         def run(rule, rows, M, T):
             soft_integrals(rule.nodes, rule.weights, rule.s, rule.frames_E, rows, R, p, sc.kind, sc.geom, sc.mean,
-                           sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T, np.empty_like(T))
+                           sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T)
 
         rows = np.arange(n)
         M0, T0 = np.zeros(n), np.zeros((n, C), complex)
@@ -500,7 +495,7 @@ def render_soft(rule, sc: SceneArrays, p_W_mm, R_WE, out=None) -> np.ndarray:
         M = np.empty(n)
         T = np.empty((n, sc.comp.shape[0]), complex)
         soft_integrals(rule.nodes, rule.weights, rule.s, rule.frames_E, np.arange(n), R, p, sc.kind, sc.geom,
-                       sc.mean, sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T, np.empty_like(T))
+                       sc.mean, sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T)
     return combine(M, T, p, sc.geom, sc.comp_start, sc.comp, np.empty(M.shape[0]) if out is None else out)
 
 
