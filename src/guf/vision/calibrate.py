@@ -121,10 +121,11 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
 
 def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto") -> str:
     """Identity of a calibration: a hash of the eye (directions, pairs, acceptance), the scene's arrays,
-    the EMD parameters, the height and the renderer's method tag."""
+    the EMD parameters, the height, the renderer's method tags (ring, stripe, soft rule and tables) and
+    the render method when it is not the default."""
     import hashlib
 
-    from guf.vision import render
+    from guf.vision import render, render_soft, render_table
 
     h = hashlib.sha256()
     for a in (eye.directions_E, eye.pairs):
@@ -133,7 +134,7 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
         h.update(np.ascontiguousarray(x).tobytes())
     h.update(json.dumps([eye.acceptance_deg, float(a.background), asdict(emd), HEIGHT_MM,
-                         getattr(render, "METHOD_TAG", "rings-v1")]
+                         getattr(render, "METHOD_TAG", "rings-v1"), render_table.TABLE_TAG, render_soft.SOFT_TAG]
                         + ([] if render_method == "auto" else [render_method]), default=str).encode())
     return h.hexdigest()[:16]
 

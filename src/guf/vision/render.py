@@ -279,6 +279,25 @@ _SKIP_EXPONENT = 30.0
 
 
 @njit(cache=True, inline="always")
+def quadratic_blur_terms(kx, ky, kz, dx, dy, dz, nx, ny, nz, nd, bx, by, bz, bb, t, s2):
+    """The pre-filter of a surface sinusoid k (world, rad/mm) seen along d at distance t on a plane of normal
+    n (nd = n.d; b = n_perp / nd, bb = b.b), for a Gaussian of variance s2 (rad^2) with the quadratic
+    phase of the ray-to-plane map: (k.d, kappa (3), kappa.kappa, A, B, |det M|^2, g) with det M = A + iB and
+    the blurred sinusoid exp(-g A) |det M|^-1/2 cos(phase + g B - atan(B / A) / 2) (module docstring)."""
+    kdd = kx * dx + ky * dy + kz * dz
+    kd = kdd / nd
+    ax = t * (kx - kd * nx)
+    ay = t * (ky - kd * ny)
+    az = t * (kz - kd * nz)
+    aa = ax * ax + ay * ay + az * az
+    ab = ax * bx + ay * by + az * bz
+    A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
+    B = 2.0 * s2 * ab
+    m2 = A * A + B * B
+    return kdd, ax, ay, az, aa, A, B, m2, 0.5 * s2 * aa / m2
+
+
+@njit(cache=True, inline="always")
 def _luminance_ray(kind, geom, mean, cstart, comp, background, px, py, pz, dx, dy, dz, s2):
     """Pre-filtered luminance along one ray (the scalar twin of luminance_reference)."""
     best_t = np.inf
@@ -341,19 +360,8 @@ def _luminance_ray(kind, geom, mean, cstart, comp, background, px, py, pz, dx, d
         if s2 == 0.0:
             L += amp * np.cos(phase)
             continue
-        kx = ku * ux + kv * vx
-        ky = ku * uy + kv * vy
-        kz = ku * uz + kv * vz
-        kd = (kx * dx + ky * dy + kz * dz) / nd
-        ax = t * (kx - kd * nx)
-        ay = t * (ky - kd * ny)
-        az = t * (kz - kd * nz)
-        aa = ax * ax + ay * ay + az * az
-        ab = ax * bx + ay * by + az * bz
-        A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
-        B = 2.0 * s2 * ab
-        m2 = A * A + B * B
-        gg = 0.5 * s2 * aa / m2
+        _, _, _, _, _, A, B, m2, gg = quadratic_blur_terms(ku * ux + kv * vx, ku * uy + kv * vy, ku * uz + kv * vz,
+                                                          dx, dy, dz, nx, ny, nz, nd, bx, by, bz, bb, t, s2)
         if gg * A > _SKIP_EXPONENT:
             continue  # attenuated below 1e-13 of the amplitude: grey
         L += amp * np.exp(-gg * A) / np.sqrt(np.sqrt(m2)) * np.cos(phase + gg * B - 0.5 * np.arctan(B / A))

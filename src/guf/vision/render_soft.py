@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
+from guf.vision.render import quadratic_blur_terms
 from guf.vision.render_stripe import _FA, _FL, _SQRT2, _wofz, _wofz_np
 from guf.vision.scene import KIND_PLANE, SceneArrays
 
@@ -153,20 +154,8 @@ def _texture_acc(i, t, dx, dy, dz, geom, cstart, comp, s2, wgt, Tr, mode, hx, hy
     for j in range(cstart[i], cstart[i + 1]):
         ku = comp[j, 0]
         kv = comp[j, 1]
-        kx = ku * ux + kv * vx
-        ky = ku * uy + kv * vy
-        kz = ku * uz + kv * vz
-        kdd = kx * dx + ky * dy + kz * dz
-        kd = kdd / nd
-        ax = t * (kx - kd * nx)
-        ay = t * (ky - kd * ny)
-        az = t * (kz - kd * nz)
-        aa = ax * ax + ay * ay + az * az
-        ab = ax * bx + ay * by + az * bz
-        A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
-        B = 2.0 * s2 * ab
-        m2 = A * A + B * B
-        gg = 0.5 * s2 * aa / m2
+        kdd, ax, ay, az, aa, A, B, m2, gg = quadratic_blur_terms(
+            ku * ux + kv * vx, ku * uy + kv * vy, ku * uz + kv * vz, dx, dy, dz, nx, ny, nz, nd, bx, by, bz, bb, t, s2)
         expo = -gg * A
         if mode == 0 or mode >= 3:
             if expo < -SKIP_EXPONENT:

@@ -306,10 +306,15 @@ class CorridorTable:
         return True
 
     @staticmethod
-    def _stencil(u: float, n: int):
-        """First node of the 4-node stencil and the local coordinate, one-sided at the ends."""
+    def _axis(u: float, n: int, w: np.ndarray) -> tuple[int, int]:
+        """(first node, node count) of one grid axis at coordinate u, with the weights into w: 4 nodes of
+        the cubic stencil (one-sided at the ends), or the single node of an axis that has one."""
+        if n == 1:
+            w[:] = (1.0, 0.0, 0.0, 0.0)
+            return 0, 1
         i = min(max(int(math.floor(u)), 1), n - 3) - 1
-        return i, u - (i + 1)
+        _lagrange4(u - (i + 1), w)
+        return i, 4
 
     # ---------------------------------------------------------------- nodes
     def _file(self, k: int, m: int) -> Path:
@@ -422,20 +427,8 @@ class CorridorTable:
     def render(self, p, out: np.ndarray) -> np.ndarray:
         """Receptor values (n,) at position p (covers(p, I) must hold)."""
         u, v = self.coords(p)
-        if self.nz > 1:
-            k0, tu = self._stencil(u, self.nz)
-            _lagrange4(tu, self._wz)
-            nk = 4
-        else:
-            k0, nk = 0, 1
-            self._wz[:] = (1.0, 0.0, 0.0, 0.0)
-        if self.ne > 1:
-            m0, tv = self._stencil(v, self.ne)
-            _lagrange4(tv, self._we)
-            nm = 4
-        else:
-            m0, nm = 0, 1
-            self._we[:] = (1.0, 0.0, 0.0, 0.0)
+        k0, nk = self._axis(u, self.nz, self._wz)
+        m0, nm = self._axis(v, self.ne, self._we)
         blk = self.slot[k0:k0 + nk, m0:m0 + nm]
         if blk.min() < 0:
             self.ensure([(k, m) for k in range(k0, k0 + nk) for m in range(m0, m0 + nm)])
