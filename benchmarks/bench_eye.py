@@ -9,7 +9,8 @@ closed loop's region); its table is first filled for that region in a private ca
 (method="soft"). Prints one JSON record.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_eye.py
-    python benchmarks/bench_eye.py --accuracy   # the accuracy tables of docs/vision.md (a few minutes)
+    python benchmarks/bench_eye.py --accuracy           # the ring and stripe rules' tables of docs/vision.md
+    python benchmarks/bench_eye.py --default-accuracy   # the default renderer's table (several minutes)
 """
 
 import json
@@ -53,7 +54,7 @@ def accuracy(n_grid=301):
     for p in ACCURACY_POSES:
         fine = render_fine(eye, A, p, I3, n_grid=n_grid)
         inner = footprint_class(eye, A, p, I3)
-        for method in ("auto", "rings", "stripe"):
+        for method in ("rings", "stripe"):
             e = np.abs(Renderer.of(eye, sc, method=method).render(p, I3) - fine) / 0.5 * 100
             rows.append({"pose_mm": p, "method": method, "all_pct": e.max(), "one_surface_pct": e[inner].max(),
                          "edge_or_horizon_pct": e[~inner].max(), "n_edge_or_horizon": int((~inner).sum())})
@@ -67,6 +68,37 @@ def accuracy(n_grid=301):
         expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * lam**2)) * np.cos(n * az)
         print(json.dumps({"closed_form_lambda_deg": round(math.degrees(lam), 2),
                           "max_err_pct": float(np.max(np.abs(v - expect)) / 0.5 * 100)}))
+    return rows
+
+
+#: poses (mm) of docs/vision.md's accuracy table of the default renderer
+DEFAULT_POSES = ((0, 0, 5), (0, 0, 20), (0, 0, 50), (0, 0, 200), (0, 40, 10), (0, -45, 100), (0, -47, 30),
+                 (0, -48, 30), (3, 20, 3), (3, 20, 2))
+
+
+def default_accuracy(every=3, n_worst=4):
+    """The default renderer (the tables) against render_fine in the default corridor and the closed loop's:
+    every 3rd receptor against the 201 grid, then the n_worst worst of those against the 601 grid
+    (% of the texture amplitude). Fills the tables in a private cache (several minutes)."""
+    import tempfile
+
+    from guf.vision.filters import corridor_for_vision
+
+    os.environ["GUF_CACHE_DIR"] = tempfile.mkdtemp(prefix="guf_bench_eye_acc_")
+    eye = Eye.icosphere()
+    I3 = np.eye(3)
+    sel = np.arange(0, eye.n_receptors, every)
+    rows = []
+    for name, sc in (("corridor", corridor()), ("closed_loop_corridor", corridor_for_vision())):
+        r = Renderer.of(eye, sc)
+        for p in DEFAULT_POSES:
+            v = r.render(p, I3)
+            e = np.abs(v[sel] - render_fine(eye, sc.arrays(), p, I3, sel, n_grid=201)) / 0.5 * 100
+            worst = sel[np.argsort(-e)[:n_worst]]
+            e6 = np.abs(v[worst] - render_fine(eye, sc.arrays(), p, I3, worst, n_grid=601)) / 0.5 * 100
+            rows.append({"scene": name, "pose_mm": p, "vs_201_pct": float(e.max()), "worst_vs_601_pct": float(e6.max()),
+                         "worst_receptors": [int(k) for k in worst]})
+            print(json.dumps(rows[-1]), flush=True)
     return rows
 
 
@@ -128,4 +160,9 @@ def _t(fn):
 
 
 if __name__ == "__main__":
-    accuracy() if "--accuracy" in sys.argv[1:] else main()
+    if "--accuracy" in sys.argv[1:]:
+        accuracy()
+    elif "--default-accuracy" in sys.argv[1:]:
+        default_accuracy()
+    else:
+        main()

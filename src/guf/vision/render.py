@@ -214,14 +214,18 @@ def _blur_factor_reference(kap, npp, nd, s2, phase):
     det M = A + iB, A = 1 + s2^2 (aa bb - ab^2) >= 1, B = 2 s2 ab, and kap^T M^-1 kap = aa / det M.
     """
     b = npp / nd[:, None]
-    aa = np.einsum("ij,ij->i", kap, kap)
-    ab = np.einsum("ij,ij->i", kap, b)
-    bb = np.einsum("ij,ij->i", b, b)
+    A, B, m2, g = blur_terms_reference(np.einsum("ij,ij->i", kap, kap), np.einsum("ij,ij->i", kap, b),
+                                       np.einsum("ij,ij->i", b, b), s2)
+    return np.exp(-g * A) / np.sqrt(np.sqrt(m2)) * np.cos(phase + g * B - 0.5 * np.arctan(B / A))
+
+
+def blur_terms_reference(aa, ab, bb, s2):
+    """(A, B, |det M|^2, g) of the quadratic-phase pre-filter from kap.kap, kap.b and b.b (arrays): the
+    numpy twin of quadratic_blur_terms (see _blur_factor_reference)."""
     A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
     B = 2.0 * s2 * ab
     m2 = A * A + B * B
-    g = 0.5 * s2 * aa / m2
-    return np.exp(-g * A) / np.sqrt(np.sqrt(m2)) * np.cos(phase + g * B - 0.5 * np.arctan(B / A))
+    return A, B, m2, 0.5 * s2 * aa / m2
 
 
 def render_reference(sampling: Sampling, sc: SceneArrays, p_W_mm, R_WE) -> np.ndarray:

@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
-from guf.vision.render import quadratic_blur_terms
+from guf.vision.render import blur_terms_reference, quadratic_blur_terms
 from guf.vision.render_stripe import _FA, _FL, _SQRT2, _wofz, _wofz_np
 from guf.vision.scene import KIND_PLANE, SceneArrays
 
@@ -355,11 +355,7 @@ def soft_integrals_reference(rule: SoftRule, sc: SceneArrays, p_W_mm, R_WE):
                 kdd = d @ k3
                 a = t[:, None] * (k3[None, :] - (kdd / nd)[:, None] * n[None, :])
                 aa = np.einsum("ij,ij->i", a, a)
-                ab = np.einsum("ij,ij->i", a, b)
-                A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
-                B = 2.0 * s2 * ab
-                m2 = A * A + B * B
-                gg = 0.5 * s2 * aa / m2
+                A, B, m2, gg = blur_terms_reference(aa, np.einsum("ij,ij->i", a, b), bb, s2)
                 expo = -gg * A
                 live = expo >= -SKIP_EXPONENT
                 q4 = wk[sel] / np.sqrt(np.sqrt(m2))
