@@ -14,9 +14,9 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
-from guf.aero import Strips, wing_strip_forces_reference, wing_wrench  # noqa: E402
-from guf.kinematics import WingCommand, wing_poses_at  # noqa: E402
-from guf.model import FlyModel, averaged_wrench, averaged_wrench_reference  # noqa: E402
+from guf.plant.aero import Strips, wing_strip_forces_reference, wing_wrench  # noqa: E402
+from guf.plant.kinematics import WingCommand, wing_poses_at  # noqa: E402
+from guf.plant.model import FlyModel, averaged_wrench, averaged_wrench_reference  # noqa: E402
 from numba import njit  # noqa: E402
 
 

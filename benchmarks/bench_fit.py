@@ -13,8 +13,8 @@ import time
 CHILD = r"""
 import time, json
 t0 = time.perf_counter()
-from guf.averaged import load_or_build_fit
-from guf.model import FlyModel
+from guf.design.averaged import load_or_build_fit
+from guf.plant.model import FlyModel
 t1 = time.perf_counter()
 fit = load_or_build_fit(FlyModel())
 t2 = time.perf_counter()

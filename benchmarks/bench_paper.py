@@ -30,8 +30,8 @@ def main():
 
     import numpy as np
 
-    from guf.kinematics import WingCommand
-    from guf.plant import FlyPlant, initial_state
+    from guf.plant.kinematics import WingCommand
+    from guf.plant.flyplant import FlyPlant, initial_state
 
     full = res["full"]
     f_mean = float(np.mean(full.command[:, 1]))

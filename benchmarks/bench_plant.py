@@ -21,9 +21,9 @@ import time
 CHILD = r"""
 import os, time, json
 t0 = time.perf_counter()
-from guf.plant import FlyPlant, initial_state
-from guf.kinematics import WingCommand
-from guf.model import FlyModel
+from guf.plant.flyplant import FlyPlant, initial_state
+from guf.plant.kinematics import WingCommand
+from guf.plant.model import FlyModel
 t_import = time.perf_counter() - t0
 cmd = WingCommand.from_edge(216.1, -1.93)
 p = FlyPlant(model=FlyModel(), longitudinal=False, ramp=False)
@@ -45,9 +45,9 @@ def child(cache_dir):
 
 
 def steady(longitudinal, sim_ms=1000.0):
-    from guf.kinematics import WingCommand
-    from guf.model import FlyModel
-    from guf.plant import FlyPlant, initial_state
+    from guf.plant.kinematics import WingCommand
+    from guf.plant.model import FlyModel
+    from guf.plant.flyplant import FlyPlant, initial_state
 
     cmd = WingCommand.from_edge(216.1, -1.93)
     p = FlyPlant(model=FlyModel(), longitudinal=longitudinal, ramp=False)
@@ -74,7 +74,7 @@ def main():
     rec = {
         "benchmark": "plant",
         "method": "rk4",
-        "steps_per_beat": __import__("guf.plant", fromlist=["FlyPlant"]).FlyPlant().steps_per_beat,
+        "steps_per_beat": __import__("guf.plant.flyplant", fromlist=["FlyPlant"]).FlyPlant().steps_per_beat,
         "n_strips": 20,
         "first_run_empty_cache_s": cold["first_step_s"],
         "first_run_empty_cache_process_s": cold["process_s"],

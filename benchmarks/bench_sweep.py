@@ -47,7 +47,8 @@ def once(folder: Path, workers: int, n: int) -> dict:
 
 BASELINE = r"""
 import sys, time
-from guf import config as C, sweep as S
+from guf.experiments import config as C
+from guf.experiments import sweep as S
 from guf.experiments.configured import _design
 _design("guf")
 cfg = C.validate({"duration_ms": 15000.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 5000.0}})

@@ -7,11 +7,11 @@ import json
 import os
 from pathlib import Path
 
-from guf.sweep import run_dataset
+from guf.experiments.sweep import run_dataset
 
 
 def _first_attempt(config_json: str) -> bool:
-    from guf.config import validate
+    from guf.experiments.config import validate
 
     key = validate(json.loads(config_json)).key()
     marker = Path(os.environ["GUF_TEST_MARKERS"]) / key

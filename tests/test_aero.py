@@ -1,4 +1,4 @@
-"""Tests of guf.aero: force coefficients, blade elements, body drag and moment.
+"""Tests of guf.plant.aero: force coefficients, blade elements, body drag and moment.
 
 Authorities: the published coefficient formulas (fmech; Dickinson, Lehmann &
 Sane 1999); the closed-form quasi-steady forces on one flat-plate strip
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from guf import aero as A
+from guf.plant import aero as A
 from guf.conventions import MIRROR, mirror_axial, mirror_point, mirror_rotation
-from guf.kinematics import Kinematics, WingCommand, wing_poses_at
-from guf.morphology import Body, Morphology, Wing
+from guf.plant.kinematics import Kinematics, WingCommand, wing_poses_at
+from guf.plant.morphology import Body, Morphology, Wing
 
 RHO = 0.0013  # mg/mm^3, paper Table I
 SETS = ("fmech", "dickinson1999")

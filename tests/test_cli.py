@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from guf.cli import main
-from guf.forces import force_report
-from guf.kinematics import WingCommand
-from guf.model import FlyModel
+from guf.plant.forces import force_report
+from guf.plant.kinematics import WingCommand
+from guf.plant.model import FlyModel
 
 
 def run(args, capsys):

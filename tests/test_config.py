@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from guf import config as C
+from guf.experiments import config as C
 from guf.experiments import configured as R
 
 SHORT = {"duration_ms": 60.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 30.0},

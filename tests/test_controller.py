@@ -8,11 +8,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from guf.averaged import LongitudinalModel
+from guf.design.averaged import LongitudinalModel
 from guf.closedloop import StepReference, run_averaged, run_full, run_linear, step_summary
-from guf.design import (analysis, design_from_model, discretise, max_phase_margin_gain, paper_preset,
+from guf.design.controller import (analysis, design_from_model, discretise, max_phase_margin_gain, paper_preset,
                         upper_phase_margin)
-from guf.plant import FlyPlant, initial_state
+from guf.plant.flyplant import FlyPlant, initial_state
 
 warnings.filterwarnings("ignore", message="Badly conditioned filter coefficients")
 
@@ -140,7 +140,7 @@ def test_three_models_agree_on_the_step(guf, lm):
 
 def test_delay_margin_in_simulation_brackets_the_prediction(guf, lm):
     """Stable with 90 % of the predicted delay on the pitch rate, unstable with 115 % (stroke-averaged model)."""
-    from guf.studies.controller import TS_DELAY
+    from guf.experiments.studies.controller import TS_DELAY
 
     pred = analysis(guf)["pitch_loop_all_closed"]["delay_margin_ms"] - TS_DELAY / 2
     ref = StepReference(0.25, 0.0, 0.25, 0.0)
@@ -161,7 +161,7 @@ def test_delay_margin_in_simulation_brackets_the_prediction(guf, lm):
 
 @pytest.mark.slow
 def test_measured_delay_margin_matches_prediction(guf, lm):
-    from guf.studies.controller import TS_DELAY, delay_runs
+    from guf.experiments.studies.controller import TS_DELAY, delay_runs
 
     pred = analysis(guf)["pitch_loop_all_closed"]["delay_margin_ms"] - TS_DELAY / 2
     res = delay_runs(guf, lm)

@@ -79,7 +79,7 @@ def test_rot_y_positive_is_nose_down():
 def test_weight_uses_g():
     """The weight used everywhere is total mass * 0.00981 mm/ms^2 (1e-15); its direction,
     -z_W, is tested with the averaged wrench in test_model."""
-    from guf.morphology import Morphology
+    from guf.plant.morphology import Morphology
 
     m = Morphology()
     assert m.weight == pytest.approx(m.total_mass * 0.00981, rel=1e-15)

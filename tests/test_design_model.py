@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from guf.aero import Aero
-from guf.averaged import LongitudinalModel, build_fit, cache_dir, fit_key, load_or_build_fit, FitGrid
+from guf.plant.aero import Aero
+from guf.design.averaged import LongitudinalModel, build_fit, fit_key, load_or_build_fit, FitGrid
+from guf.io import cache_dir
 from guf.errors import EnvelopeError, NoTrimError
-from guf.linear import Linearisation, Trim, envelope, linearisation_at, null_direction, trim
-from guf.model import FlyModel
-from guf.morphology import Body, Morphology
-from guf.studies.linearisation import PAPER, validate_against_full
+from guf.design.linear import Linearisation, Trim, envelope, linearisation_at, null_direction, trim
+from guf.plant.model import FlyModel
+from guf.plant.morphology import Body, Morphology
+from guf.experiments.studies.linearisation import PAPER, validate_against_full
 
 G = 0.00981
 

@@ -15,11 +15,11 @@ import pytest
 from scipy.integrate import quad
 
 from guf.closedloop import IdealSensors, StepReference, beat_average, run_full, run_full_compiled
-from guf.disturbances import GUST_SHAPES, Gust, Turbulence, Wind, wind_at
+from guf.plant.disturbances import GUST_SHAPES, Gust, Turbulence, Wind, wind_at
 from guf.errors import GufError
-from guf.kinematics import WingCommand
-from guf.plant import METHODS, REC_F, REC_SIZE, REC_T, REC_Y, FlyPlant, advance, initial_state, record_row
-from guf.simulate import fly
+from guf.plant.kinematics import WingCommand
+from guf.plant.flyplant import METHODS, REC_F, REC_SIZE, REC_T, REC_Y, FlyPlant, advance, initial_state, record_row
+from guf.plant.simulate import fly
 
 CMD = WingCommand.from_edge(216.1, -1.93)
 FULL = Wind(steady_m_s=(0.05, -0.02, 0.01),

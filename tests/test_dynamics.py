@@ -1,4 +1,4 @@
-"""Tests of guf.dynamics: the free body carrying two prescribed wings.
+"""Tests of guf.plant.dynamics: the free body carrying two prescribed wings.
 
 * the compiled kernel against the plain-NumPy reference (1e-12 relative);
 * both against an independent engine, MuJoCo, for random states (1e-8 relative),
@@ -19,11 +19,11 @@ import math
 import numpy as np
 import pytest
 
-from guf import dynamics as dyn
+from guf.plant import dynamics as dyn
 from guf.conventions import G_MM_MS2, MIRROR, quat_from_pitch, quat_to_matrix
-from guf.dynamics import MassArrays
-from guf.kinematics import Kinematics, WingCommand, wing_poses
-from guf.morphology import Morphology, Wing
+from guf.plant.dynamics import MassArrays
+from guf.plant.kinematics import Kinematics, WingCommand, wing_poses
+from guf.plant.morphology import Morphology, Wing
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -362,7 +362,7 @@ def test_against_mujoco_longitudinal(which):
 # integration: conservation and free fall
 # ---------------------------------------------------------------------------
 #: start time of the flapping runs (ms). The start-up ramp s = 1 - exp(-(t/tau)^2)
-#: is only C^1 at t = 0: guf.kinematics.ramp returns s'' = 0 at t = 0 exactly but
+#: is only C^1 at t = 0: guf.plant.kinematics.ramp returns s'' = 0 at t = 0 exactly but
 #: 2/tau^2 just after, so an RK4 step whose first stage sits at t = 0 sees the
 #: wrong (left-hand) wing acceleration and makes an O(dt) error once (about 1e-3
 #: of the wing momentum at 50 steps per beat, 8e-5 at 800). Starting at

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from guf.aero import Aero
+from guf.plant.aero import Aero
 from guf.errors import EnvelopeError
-from guf.forces import force_report, hover_trim
-from guf.kinematics import WingCommand
-from guf.model import FlyModel, averaged_wrench
-from guf.morphology import Body, Morphology
+from guf.plant.forces import force_report, hover_trim
+from guf.plant.kinematics import WingCommand
+from guf.plant.model import FlyModel, averaged_wrench
+from guf.plant.morphology import Body, Morphology
 
 
 @pytest.mark.parametrize("coefficients", ["fmech", "dickinson1999"])

@@ -1,4 +1,4 @@
-"""Tests of guf.kinematics: joint angles, wing poses, commands, mirror symmetry.
+"""Tests of guf.plant.kinematics: joint angles, wing poses, commands, mirror symmetry.
 
 Authorities: central finite differences in time; the composition
 R_BW = Ry(chi) Rz(stroke) Rx(deviation) Ry(rotation) written with
@@ -15,9 +15,9 @@ import math
 import numpy as np
 import pytest
 
-from guf import kinematics as K
+from guf.plant import kinematics as K
 from guf.conventions import MIRROR, mirror_axial, mirror_rotation, rot_x, rot_y, rot_z
-from guf.kinematics import CommandError, Kinematics, WingCommand
+from guf.plant.kinematics import CommandError, Kinematics, WingCommand
 
 TILT0 = 0.05  # a nonzero baseline stroke-plane tilt (rad), to exercise chi
 H = 1e-5  # finite-difference step, ms: truncation ~1e-9, round-off ~1e-11

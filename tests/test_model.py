@@ -1,4 +1,4 @@
-"""Tests of guf.model: wingbeat-averaged wrench and per-strip breakdown.
+"""Tests of guf.plant.model: wingbeat-averaged wrench and per-strip breakdown.
 
 Authorities: left-right mirror symmetry of the fly; dimensional analysis (at
 zero body speed every wing force is quadratic in the wingbeat frequency); the
@@ -15,10 +15,10 @@ import math
 import numpy as np
 import pytest
 
-from guf.aero import Aero
+from guf.plant.aero import Aero
 from guf.conventions import G_MM_MS2, mirror_axial, rot_y
-from guf.kinematics import WingCommand
-from guf.model import FlyModel, averaged_wrench, body_frame_velocity, instantaneous_strip_forces
+from guf.plant.kinematics import WingCommand
+from guf.plant.model import FlyModel, averaged_wrench, body_frame_velocity, instantaneous_strip_forces
 
 SETS = ("fmech", "dickinson1999")
 LENGTH = 1.0  # mm: moments are compared with weight * 1 mm
@@ -227,7 +227,7 @@ def test_averaged_wrench_matches_numpy_reference():
     """averaged_wrench (numba) equals averaged_wrench_reference (numpy) in every part (left,
     right, body, gravity; forces and moments) to 1e-12 of the weight (resp. weight * mm),
     in longitudinal flight with all modes active, rotational force and added mass on."""
-    from guf.model import averaged_wrench_reference
+    from guf.plant.model import averaged_wrench_reference
 
     for cs in SETS:
         model = _model(cs, rotational=0.75, added_mass=True)

@@ -1,4 +1,4 @@
-"""Tests of guf.morphology against the numbers of fmech and the paper (REFERENCE.md).
+"""Tests of guf.plant.morphology against the numbers of fmech and the paper (REFERENCE.md).
 
 Authorities: REFERENCE.md (fmech's body and wing data, the paper's Table I),
 the exact integral of a piecewise-linear chord, the invariance of eigenvalues
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from guf.morphology import Air, Body, Morphology, Wing, as_dict, describe
+from guf.plant.morphology import Air, Body, Morphology, Wing, as_dict, describe
 
 BETA = math.radians(25.0)
 CHORD_TABLE = (0.0, 0.293, 0.574, 0.824, 0.945, 0.990, 0.974, 0.931, 0.838, 0.622, 0.0)  # REFERENCE

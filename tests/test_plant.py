@@ -8,14 +8,14 @@ import pytest
 import xarray as xr
 
 from guf.conventions import G_MM_MS2
-from guf.dynamics import MassArrays, system_cg, system_momentum
+from guf.plant.dynamics import MassArrays, system_cg, system_momentum
 from guf.errors import GufError
-from guf.forces import hover_trim
-from guf.kinematics import WingCommand, wing_poses
-from guf.model import FlyModel
-from guf.plant import REC_PHASE, REC_T, REC_Y, FlyPlant, PlantState, initial_state
-from guf.simulate import fly
-from guf.studies.hover import run as hover_study
+from guf.plant.forces import hover_trim
+from guf.plant.kinematics import WingCommand, wing_poses
+from guf.plant.model import FlyModel
+from guf.plant.flyplant import REC_PHASE, REC_T, REC_Y, FlyPlant, PlantState, initial_state
+from guf.plant.simulate import fly
+from guf.experiments.studies.hover import run as hover_study
 
 MODEL = FlyModel()
 

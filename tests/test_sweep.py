@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from guf import sweep as S
-from guf.config import validate
+from guf.experiments import sweep as S
+from guf.experiments.config import validate
 
 TESTS = Path(__file__).resolve().parent
 

@@ -4,7 +4,7 @@ import pytest
 from click.testing import CliRunner
 
 from guf.errors import GufError
-from guf.vision.cli import eye
+from guf.cli.eye import eye
 
 
 def test_render_writes_figure(tmp_path):

@@ -4,9 +4,9 @@ Per control period Ts (the controller's step, where it is discretised):
 
     sensors (ideal: true velocities, haltere = true pitch rate)  ->  estimates
     x_hat, z_hat from the velocity sensor; theta_hat = integral of the haltere's pitch rate
-    controller (guf.design): feedforward(x_des) + discrete feedback  ->  (phi, f)
-    plant held at that wing command for Ts: the full flapping model (guf.plant),
-    the stroke-averaged design model (guf.averaged) or the linear model (guf.linear)
+    controller (guf.design.controller): feedforward(x_des) + discrete feedback  ->  (phi, f)
+    plant held at that wing command for Ts: the full flapping model (guf.plant.flyplant),
+    the stroke-averaged design model (guf.design.averaged) or the linear model (guf.design.linear)
 
 Commands are clipped to the actuation limits (the saturation is recorded).
 """
@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from guf.design import ControllerDesign, discretise
+from guf.design.controller import ControllerDesign, discretise
 from guf.conventions import pitch_from_quat
 from guf.errors import GufError
-from guf.kinematics import COMMAND_LIMITS, WingCommand
-from guf.plant import REC_T, REC_Y, STATUS, FlyPlant, PlantState, initial_state
+from guf.plant.kinematics import COMMAND_LIMITS, WingCommand
+from guf.plant.flyplant import REC_T, REC_Y, STATUS, FlyPlant, PlantState, initial_state
 
 F_LIM = COMMAND_LIMITS["frequency"][:2]
 PHI_LIM = COMMAND_LIMITS["mean_stroke"][:2]
@@ -311,7 +311,7 @@ def run_full_compiled(design: ControllerDesign, plant: FlyPlant, reference, dura
     import time as _time
 
     from guf.loopkernel import LOG_SIZE, control_periods, record_buffer
-    from guf.plant import METHODS
+    from guf.plant.flyplant import METHODS
 
     sensors = sensors or IdealSensors()
     state = _start(design, plant, reference, state)
@@ -413,7 +413,7 @@ def run_model(design: ControllerDesign, f, reference, duration_ms: float, Ts: fl
 
 
 def run_averaged(design: ControllerDesign, lm, reference, duration_ms: float, **kw) -> LoopResult:
-    """The loop on the stroke-averaged design model (guf.averaged.LongitudinalModel)."""
+    """The loop on the stroke-averaged design model (guf.design.averaged.LongitudinalModel)."""
     return run_model(design, lm, reference, duration_ms, **kw)
 
 
@@ -437,7 +437,7 @@ def beat_average(t: np.ndarray, x: np.ndarray, period: float, beats: int = 5) ->
 
 def step_summary(res: LoopResult, reference: StepReference, period: float, window_ms: float = 1000.0) -> dict:
     """Rise time, settling time, steady-state error, max |z_dot| and ranges, as the issue asks."""
-    from guf.design import step_metrics
+    from guf.design.controller import step_metrics
 
     t = res.t
     xd = beat_average(t, res.state[:, 0], period)

@@ -1,4 +1,4 @@
-"""Result files: atomic writes, so an interrupted run never leaves a half-written file."""
+"""Files: atomic writes (an interrupted run never leaves a half-written file) and guf's cache folder."""
 
 from __future__ import annotations
 
@@ -8,7 +8,15 @@ import tempfile
 from pathlib import Path
 
 
-def _atomic(path: Path, write) -> Path:
+def cache_dir() -> Path:
+    """The folder of guf's caches (fits, designs, vision calibrations, eye tables): ``$GUF_CACHE_DIR``,
+    default ``~/.cache/guf``. Every entry in it is keyed by a hash of what it depends on."""
+    return Path(os.environ.get("GUF_CACHE_DIR", Path.home() / ".cache" / "guf"))
+
+
+def atomic(path, write) -> Path:
+    """Write ``path`` whole or not at all: ``write(tmp)`` fills a temporary file beside it, which is then
+    renamed over ``path`` (the temporary file is removed if ``write`` fails or is interrupted)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -33,7 +41,7 @@ def atomic_write_text(path, text: str) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
 
-    return _atomic(path, w)
+    return atomic(path, w)
 
 
 def atomic_write_json(path, obj) -> Path:
@@ -48,13 +56,13 @@ def atomic_write_netcdf(path, ds) -> Path:
     try:
         import dask
     except ImportError:  # pragma: no cover - dask is a dependency
-        return _atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
+        return atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"))
 
     def w(tmp):
         with dask.config.set(scheduler="synchronous"):
             ds.to_netcdf(tmp, engine="netcdf4")
 
-    return _atomic(path, w)
+    return atomic(path, w)
 
 
 def atomic_savefig(path, fig, **kw) -> Path:
@@ -63,4 +71,4 @@ def atomic_savefig(path, fig, **kw) -> Path:
     def w(tmp):
         fig.savefig(tmp, format=suffix.lstrip("."), **kw)
 
-    return _atomic(path, w)
+    return atomic(path, w)

@@ -2,7 +2,7 @@
 
 ``control_periods`` runs n control periods of Ts (ms) in one call: at each it
 forms the feedforward (paper eqs. 15-16) and the discrete feedback of
-guf.design (state-space matrices from :func:`guf.design.discretise`), clips the
+guf.design.controller (state-space matrices from :func:`guf.design.controller.discretise`), clips the
 command to the actuation limits, advances the full flapping plant by
 m = ceil(Ts spb f) steps of Ts/m, and integrates the haltere's pitch rate over
 the period (trapezoid over the plant steps) into the pitch estimate. It is the
@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from guf.plant import REC_SIZE, REC_Y, advance
+from guf.plant.flyplant import REC_SIZE, REC_Y, advance
 
 #: per-control-step log row: t, y (13), x_hat, z_hat, theta_hat, phi, f, phi_ff, f_ff, saturated, x_des
 LOG_SIZE = 23

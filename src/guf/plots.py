@@ -83,7 +83,7 @@ def plot_lift_curve(freq_hz, ratios: dict, path, hover_hz=None):
 
 
 def plot_trajectory(ds, path):
-    """Open-loop trajectory: position, velocity, pitch and wing stroke (xarray Dataset from guf.plant)."""
+    """Open-loop trajectory: position, velocity, pitch and wing stroke (xarray Dataset from guf.plant.flyplant)."""
     t = ds["time"].values
     fig, ax = figure(4, 1, height=7.0, sharex=True)
     a = ax[0, 0]

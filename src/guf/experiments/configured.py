@@ -1,4 +1,4 @@
-"""One closed-loop run from an :class:`~guf.config.ExperimentConfig`: the full flapping model flown by the
+"""One closed-loop run from an :class:`~guf.experiments.config.ExperimentConfig`: the full flapping model flown by the
 nested controller on its own sensors, in a scene, under the config's disturbances.
 
 ``run(cfg)`` returns a :class:`RunOutput` whose ``dataset`` is self-describing
@@ -20,7 +20,7 @@ import numpy as np
 import xarray as xr
 
 from guf._version import __version__
-from guf.config import ExperimentConfig
+from guf.experiments.config import ExperimentConfig
 from guf.errors import EnvelopeError, GufError
 
 #: the tracking figures of a run (the variables a sweep collects), with units
@@ -52,8 +52,9 @@ def _design(preset: str):
     import os
     import pickle
 
-    from guf import averaged, design, linear
-    from guf.averaged import LongitudinalModel, cache_dir
+    from guf.design import averaged, controller as design, linear
+    from guf.design.averaged import LongitudinalModel
+    from guf.io import cache_dir
     from guf.experiments.step import get_design
 
     lm = LongitudinalModel()
@@ -77,11 +78,11 @@ def _design(preset: str):
 
 
 def wind_of(cfg: ExperimentConfig):
-    """The config's disturbances as a guf.disturbances.Wind (None when the air is still)."""
+    """The config's disturbances as a guf.plant.disturbances.Wind (None when the air is still)."""
     d = cfg.disturbances
     if not any(d.wind_m_s) and not d.gusts and d.turbulence is None:
         return None
-    from guf.disturbances import Gust, Turbulence, Wind
+    from guf.plant.disturbances import Gust, Turbulence, Wind
 
     gusts = tuple(Gust(g.start_ms, g.duration_ms, tuple(g.peak_m_s * c for c in g.direction), g.shape)
                   for g in d.gusts)
@@ -130,9 +131,9 @@ def vision_sensors(cfg: ExperimentConfig):
 
 def build(cfg: ExperimentConfig):
     """(design, plant, initial state, reference, sensors) of a config."""
-    from guf.aero import Aero
-    from guf.model import FlyModel
-    from guf.plant import FlyPlant, initial_state
+    from guf.plant.aero import Aero
+    from guf.plant.model import FlyModel
+    from guf.plant.flyplant import FlyPlant, initial_state
 
     design = _design(cfg.controller.preset)
     ref = cfg.reference.build()

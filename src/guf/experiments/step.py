@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 from guf._version import __version__
 from guf.closedloop import LoopResult, StepReference, run_averaged, run_full_compiled, run_linear, step_summary
 from guf.io import atomic_write_json, atomic_write_netcdf
-from guf.plant import FlyPlant, initial_state
+from guf.plant.flyplant import FlyPlant, initial_state
 from guf.plots import figure, save
 
 
@@ -84,8 +84,8 @@ def after(res, ref, t0: float, period: float) -> dict:
 
 
 def get_design(preset: str):
-    from guf.averaged import LongitudinalModel
-    from guf.design import design_from_model, paper_preset
+    from guf.design.averaged import LongitudinalModel
+    from guf.design.controller import design_from_model, paper_preset
 
     lm = LongitudinalModel()
     if preset == "paper":

@@ -142,7 +142,7 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
 def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams(), render_method: str = "auto"):
     """The calibration of (eye, scene, EMDs, render method), computed once and kept in $GUF_CACHE_DIR:
     (m_x, m_z, fit_x, fit_z, forward sweep dict)."""
-    from guf.averaged import cache_dir
+    from guf.io import cache_dir
 
     eye = eye or Eye.icosphere()
     scene = scene if scene is not None else corridor_for_vision()

@@ -318,7 +318,7 @@ class CorridorTable:
 
     # ---------------------------------------------------------------- nodes
     def _file(self, k: int, m: int) -> Path:
-        from guf.averaged import cache_dir
+        from guf.io import cache_dir
 
         return cache_dir() / "eye-tables" / self.key / f"{k}_{m}.npy"
 

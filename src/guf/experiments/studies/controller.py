@@ -1,6 +1,6 @@
 """docs/controller.md: the nested controller's design, margins, measured delay margin and set points.
 
-    python -m guf.studies.controller [--out docs]      (about 1 minute)
+    python -m guf.experiments.studies.controller [--out docs]      (about 1 minute)
 """
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from guf.averaged import LongitudinalModel
+from guf.design.averaged import LongitudinalModel
 from guf.closedloop import StepReference, measure_delay_margin, run_averaged, run_full, step_summary
-from guf.design import analysis, design_from_model, paper_preset
-from guf.studies import parse_out
+from guf.design.controller import analysis, design_from_model, paper_preset
+from guf.experiments.studies import parse_out
 from guf.io import atomic_write_json, atomic_write_text
-from guf.plant import FlyPlant, initial_state
+from guf.plant.flyplant import FlyPlant, initial_state
 
 TS_DELAY = 0.25  # ms, controller step of the delay experiments (delay resolution)
 
@@ -72,7 +72,7 @@ def _m(x, nd=2):
 def report(res) -> str:
     g, p = res["guf"], res["paper_preset"]
     L = ["# The nested controller (paper §III.C)", "",
-         "Regenerate with `python -m guf.studies.controller --out docs` (about a minute). Paper units: mm, ms, rad, kHz.",
+         "Regenerate with `python -m guf.experiments.studies.controller --out docs` (about a minute). Paper units: mm, ms, rad, kHz.",
          "", "## Design", "",
          "| | guf (designed on guf's model) | paper preset (printed) |", "|---|---|---|"]
     gd, pd = g["design"], p["design"]
@@ -81,7 +81,7 @@ def report(res) -> str:
           f"| C_x = k_i / s, k_i | {gd['C_x']['ki']:.5f} (paper's speed-loop crossover) | 0.01 |",
           "| δf = −k_z ż, k_z | 1 | 1 |", "",
           "K maximises the phase margin at the pitch loop's upper gain crossover among stabilising gains "
-          "(`guf.design.max_phase_margin_gain`). On the paper's own A, B the same computation gives K = 0.79 "
+          "(`guf.design.controller.max_phase_margin_gain`). On the paper's own A, B the same computation gives K = 0.79 "
           "(53.6°) where the paper prints 1.2 (50.5°): the paper's gain is not the maximum of this margin; its "
           "delay margin, 7.0 ms, is what REFERENCE.md checks. guf's k_i puts the speed loop's crossover where the "
           "paper's design has it (0.0026 rad/ms): guf's pitch loop has a third of the paper's DC gain, so k_i = 0.01 "

@@ -47,10 +47,10 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from guf._version import __version__
-from guf.config import ConfigError, ExperimentConfig, get_path, set_path, validate
+from guf.experiments.config import ConfigError, ExperimentConfig, get_path, set_path, validate
 from guf.errors import GufError
 
-DEFAULT_RUNNER = "guf.sweep:run_dataset"
+DEFAULT_RUNNER = "guf.experiments.sweep:run_dataset"
 SERIES = ("x_dot", "x_dot_set_point", "x_dot_estimate", "z_dot", "theta")
 
 
@@ -175,7 +175,7 @@ def spec_from_dict(data: dict, source: str = "sweep") -> SweepSpec:
 def plan(spec: SweepSpec, folder: Path | None = None) -> Plan:
     """Every run of the sweep, validated (a ConfigError names the run and the field)."""
     if spec.base:
-        from guf.config import load as load_config
+        from guf.experiments.config import load as load_config
 
         bp = Path(spec.base)
         if not bp.is_absolute() and folder is not None:

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from guf.aero import COEFFICIENT_SETS, Aero
+from guf.plant.aero import COEFFICIENT_SETS, Aero
 from guf.conventions import rot_y
-from guf.forces import force_report, hover_trim
+from guf.plant.forces import force_report, hover_trim
 from guf.io import atomic_write_text
-from guf.kinematics import WingCommand, baseline_angles
-from guf.model import FlyModel, instantaneous_strip_forces
+from guf.plant.kinematics import WingCommand, baseline_angles
+from guf.plant.model import FlyModel, instantaneous_strip_forces
 from guf.plots import plot_lift_curve, plot_wingbeat
 
 

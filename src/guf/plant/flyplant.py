@@ -3,21 +3,21 @@
 State (13,): y = [p_W (3, mm), q_WB (4, scalar first), v_W (3, mm/ms), omega_B (3, rad/ms)],
 plus the wing phase (cycles) and the time since flapping started (ms, for the
 start-up ramp). The wings' motion relative to the body is prescribed by
-:mod:`guf.kinematics`; :mod:`guf.dynamics` gives the body's accelerations;
-:mod:`guf.aero` the forces.
+:mod:`guf.plant.kinematics`; :mod:`guf.plant.dynamics` gives the body's accelerations;
+:mod:`guf.plant.aero` the forces.
 
 Integration is fixed-step with a whole number of steps per wingbeat:
 dt = 1 / (steps_per_beat * f) for the frequency f commanded over the step, so
 the step follows frequency changes. Methods: classical RK4 (default), Heun's
 RK2 and explicit Euler; RK4 at 40 steps per beat (160 force evaluations per
 wingbeat) is the default, chosen by the convergence study in
-docs/integrator.md (``python -m guf.studies.convergence``): the cheapest
+docs/integrator.md (``python -m guf.experiments.studies.convergence``): the cheapest
 setting whose error after 20 wingbeats is below 1 um and 1e-3 rad.
 
 Within a step, the wing motion and the factored mass matrix depend on time
 only, so they are computed once per distinct instant (t, t + dt/2, t + dt) and
 shared by RK4's stages; a step's end is the next step's start. So is the
-air's velocity (guf.disturbances: steady wind, gusts, turbulence), read from
+air's velocity (guf.plant.disturbances: steady wind, gusts, turbulence), read from
 the packed wind array at the same instants; a steady wind is read once.
 
 ``advance`` is one compiled call that runs many steps at a fixed command and
@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from guf.aero import body_wrench, wing_wrench_ws
+from guf.plant.aero import body_wrench, wing_wrench_ws
 from guf.conventions import G_MM_MS2
-from guf.dynamics import (
+from guf.plant.dynamics import (
     MassArrays,
     factor_mass_matrix,
     mass_matrix,
@@ -47,10 +47,10 @@ from guf.dynamics import (
     quat_to_matrix_nb,
     wing_cgs,
 )
-from guf.disturbances import Wind, is_steady_packed, wind_at
+from guf.plant.disturbances import Wind, is_steady_packed, wind_at
 from guf.errors import GufError
-from guf.kinematics import wing_poses
-from guf.model import FlyModel
+from guf.plant.kinematics import wing_poses
+from guf.plant.model import FlyModel
 
 METHODS = {"euler": 1, "rk2": 2, "rk4": 4}
 #: divergence limits
@@ -166,7 +166,7 @@ def _check(y):
 def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, records):
     """Run n_steps fixed steps of dt (ms) at the command cmd (7,) from (y (13,), t, phase).
 
-    wind_W: the packed wind (guf.disturbances.Wind.packed), read at each stage's
+    wind_W: the packed wind (guf.plant.disturbances.Wind.packed), read at each stage's
     time (t, t + dt/2, t + dt). Updates y in place; records (n_steps, REC_SIZE)
     receives, if it has rows, the state and forces at the start of each step. Returns (t, phase,
     steps_done, status); status 0 is ok, else a key of STATUS (the run stopped
@@ -310,7 +310,7 @@ def _combined_wind(wind_W, wind: Wind | None) -> Wind:
     if wind is None:
         return Wind(steady_m_s=tuple(w.tolist()))
     if not isinstance(wind, Wind):
-        raise GufError(f"FlyPlant.wind must be a guf.disturbances.Wind or None, got {wind!r}")
+        raise GufError(f"FlyPlant.wind must be a guf.plant.disturbances.Wind or None, got {wind!r}")
     if np.any(w != 0.0):
         if any(v != 0.0 for v in wind.steady_m_s):
             raise GufError(f"FlyPlant got a steady wind twice: wind_W={w.tolist()} and "
@@ -326,7 +326,7 @@ class FlyPlant:
     ``step`` advances a :class:`PlantState` under a held wing command.
     ``ramp``: apply fmech's start-up ramp from t = 0 (otherwise the wings flap
     steadily from the first step). ``wind``: the air's motion
-    (:class:`guf.disturbances.Wind`: steady wind, gusts, turbulence), felt by
+    (:class:`guf.plant.disturbances.Wind`: steady wind, gusts, turbulence), felt by
     the aerodynamics only; ``wind_W``: a steady wind in the world frame (mm/ms),
     kept as shorthand for ``Wind(steady_m_s=wind_W)`` (give a steady wind in one
     of the two, not both). ``air`` is the combined :class:`Wind`.

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from guf.averaged import INPUTS, STATES, LongitudinalModel
+from guf.design.averaged import INPUTS, STATES, LongitudinalModel
 from guf.errors import EnvelopeError, NoTrimError
-from guf.kinematics import COMMAND_LIMITS
+from guf.plant.kinematics import COMMAND_LIMITS
 
 #: forward speeds (mm/ms = m/s) at which the design model is trimmed
 SPEED_RANGE = (0.0, 0.6)

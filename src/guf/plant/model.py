@@ -17,12 +17,12 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from guf.aero import (Aero, AeroArrays, Strips, body_wrench, body_wrench_reference, wing_strip_forces,
+from guf.plant.aero import (Aero, AeroArrays, Strips, body_wrench, body_wrench_reference, wing_strip_forces,
                       wing_strip_forces_reference, wing_wrench_ws)
 from guf.conventions import G_MM_MS2, quat_to_matrix, rot_y
-from guf.dynamics import wing_cgs
-from guf.kinematics import Kinematics, WingCommand, wing_poses, wing_poses_reference
-from guf.morphology import Morphology, as_dict
+from guf.plant.dynamics import wing_cgs
+from guf.plant.kinematics import Kinematics, WingCommand, wing_poses, wing_poses_reference
+from guf.plant.morphology import Morphology, as_dict
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class FlyModel:
     @cached_property
     def cg_w(self) -> np.ndarray:
         """(2,3) each wing's CG from its hinge in its own wing frame (right = mirrored), mm."""
-        from guf.dynamics import MassArrays
+        from guf.plant.dynamics import MassArrays
 
         return MassArrays.of(self.morphology).cg_w
 

@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
-from guf.morphology import Body, Morphology, Wing
+from guf.plant.morphology import Body, Morphology, Wing
 
 COEFFICIENT_SETS = ("fmech", "dickinson1999")
 _COEF_ID = {"fmech": 0, "dickinson1999": 1}

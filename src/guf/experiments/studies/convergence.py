@@ -6,7 +6,7 @@ rates, so that every degree of freedom moves), with each method and step
 count, and compares the final state with a 2000-steps-per-beat RK4 reference.
 Writes docs/integrator_convergence.png and docs/integrator_convergence.json.
 
-    python -m guf.studies.convergence [--out docs]
+    python -m guf.experiments.studies.convergence [--out docs]
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from guf.forces import hover_trim
-from guf.studies import parse_out
+from guf.plant.forces import hover_trim
+from guf.experiments.studies import parse_out
 from guf.io import atomic_write_json
-from guf.model import FlyModel
-from guf.plant import METHODS, FlyPlant, initial_state
+from guf.plant.model import FlyModel
+from guf.plant.flyplant import METHODS, FlyPlant, initial_state
 from guf.plots import figure, save
 
 N_BEATS = 20

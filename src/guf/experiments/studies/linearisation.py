@@ -1,6 +1,6 @@
 """docs/linearisation.md: guf's design model beside the paper's, entry by entry.
 
-    python -m guf.studies.linearisation [--out docs]
+    python -m guf.experiments.studies.linearisation [--out docs]
 
 Builds (or loads) the stroke-averaged fit, trims and linearises at 0.25 m/s,
 computes H_v_theta and the feedforward fits over 0-0.5 m/s, checks the fit
@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from guf.averaged import LongitudinalModel
-from guf.studies import parse_out
+from guf.design.averaged import LongitudinalModel
+from guf.experiments.studies import parse_out
 from guf.io import atomic_write_json, atomic_write_text
-from guf.linear import envelope, linearisation_at
-from guf.model import FlyModel, averaged_wrench
-from guf.kinematics import WingCommand
+from guf.design.linear import envelope, linearisation_at
+from guf.plant.model import FlyModel, averaged_wrench
+from guf.plant.kinematics import WingCommand
 from guf.plots import plot_envelope
 
 PAPER = {
@@ -103,7 +103,7 @@ def run(out: Path) -> dict:
         return "same sign" if np.sign(ours) == np.sign(paper) else "**opposite sign**"
 
     lines = ["# The design model beside the paper's (eqs. 8-16)", "",
-             "Regenerate with `python -m guf.studies.linearisation --out docs` (about 10 s; the fit is cached).",
+             "Regenerate with `python -m guf.experiments.studies.linearisation --out docs` (about 10 s; the fit is cached).",
              "Units as the paper: mm, ms, rad, 1/ms (kHz); states (ẋ, ż, θ, θ̇), inputs (φ, f).", "",
              "## The stroke-averaged fit (eq. 8)", "",
              f"Wing force F_x, F_z and moment M_y (body frame) averaged over a wingbeat of the full flapping "

@@ -78,8 +78,8 @@ import numpy as np
 from numba import njit
 
 from guf.conventions import MIRROR
-from guf.kinematics import wing_poses
-from guf.morphology import Morphology
+from guf.plant.kinematics import wing_poses
+from guf.plant.morphology import Morphology
 
 #: length of the state vector y = [p_W, q_WB, v_W, omega_B]
 STATE_SIZE = 13
@@ -557,7 +557,7 @@ def state_derivative(y, t, phase, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, ti
     """dy/dt of the state y = [p_W, q_WB, v_W, omega_B] (13,) with flapping wings.
 
     t: time since the start of flapping (ms, for the start-up ramp); phase:
-    wing phase (cycles); coef, cmd, tilt0, tau: as :func:`guf.kinematics.wing_poses`
+    wing phase (cycles); coef, cmd, tilt0, tau: as :func:`guf.plant.kinematics.wing_poses`
     (tau <= 0 disables the ramp; zero coefficients and command offsets give
     still wings); mass arguments as :func:`mass_matrix_rhs`; F_ext_B, M_ext_B:
     (3,) extra force and moment about the body CG in B besides gravity; g:

@@ -1,6 +1,6 @@
 """Open-loop hover of the full flapping model: how it holds, how it departs.
 
-From the hover trim (guf.forces.hover_trim), the fly flaps steadily in the
+From the hover trim (guf.plant.forces.hover_trim), the fly flaps steadily in the
 longitudinal plane with the trim command held. Reported: the largest
 displacement during the first 10 wingbeats, and the growth of the pitch
 oscillation that follows, fitted to the wingbeat-averaged pitch as
@@ -8,7 +8,7 @@ theta(t) = c + A exp(sigma t) cos(omega t + phi) + B exp(lambda t), beside the
 eigenvalues of the wingbeat-averaged model linearised at the trim (central
 differences of the averaged wrench in x_dot, z_dot, theta, theta_dot).
 
-    python -m guf.studies.hover [--out docs]
+    python -m guf.experiments.studies.hover [--out docs]
 """
 
 from __future__ import annotations
@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from guf.forces import hover_trim
-from guf.studies import parse_out
+from guf.plant.forces import hover_trim
+from guf.experiments.studies import parse_out
 from guf.io import atomic_write_json
-from guf.kinematics import WingCommand
-from guf.model import FlyModel, averaged_wrench
-from guf.plant import FlyPlant, initial_state
+from guf.plant.kinematics import WingCommand
+from guf.plant.model import FlyModel, averaged_wrench
+from guf.plant.flyplant import FlyPlant, initial_state
 from guf.plots import figure, save
-from guf.simulate import fly
+from guf.plant.simulate import fly
 
 FIT_WINDOW_MS = (10.0, 160.0)
 

@@ -31,8 +31,8 @@ def report():
 
 
 def _model(coefficients: str, strips: int, rotational: float = 0.75, added_mass: bool = False):
-    from guf.aero import Aero
-    from guf.model import FlyModel
+    from guf.plant.aero import Aero
+    from guf.plant.model import FlyModel
 
     return FlyModel(aero=Aero(n_strips=strips, coefficients=coefficients, rotational=rotational,
                               added_mass=added_mass))
@@ -55,8 +55,8 @@ def _model(coefficients: str, strips: int, rotational: float = 0.75, added_mass:
 def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_deg, coefficients, strips, phases,
            added_mass, hover, as_json):
     """Wingbeat-averaged force and moment on the fly (left wing, right wing, body), or the hover trim."""
-    from guf.forces import force_report, hover_trim
-    from guf.kinematics import WingCommand
+    from guf.plant.forces import force_report, hover_trim
+    from guf.plant.kinematics import WingCommand
 
     model = _model(coefficients, strips, added_mass=added_mass)
     if hover:
@@ -112,12 +112,12 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     import math
 
     from guf.errors import EnvelopeError
-    from guf.forces import check_state, hover_trim
+    from guf.plant.forces import check_state, hover_trim
     from guf.io import atomic_write_netcdf
-    from guf.kinematics import WingCommand
-    from guf.plant import FlyPlant, initial_state
+    from guf.plant.kinematics import WingCommand
+    from guf.plant.flyplant import FlyPlant, initial_state
     from guf.plots import plot_trajectory
-    from guf.simulate import fly
+    from guf.plant.simulate import fly
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
         raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
@@ -141,7 +141,7 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
 
 
 def _design_model(pitch_damping: bool = False):
-    from guf.averaged import LongitudinalModel
+    from guf.design.averaged import LongitudinalModel
 
     return LongitudinalModel(pitch_damping=pitch_damping)
 
@@ -153,7 +153,7 @@ def _design_model(pitch_damping: bool = False):
 @click.option("--pitch-damping", is_flag=True, help="Fit the wings' pitch-rate dependence too (beyond the paper).")
 def trim_cmd(speed_m_s, as_json, plot, pitch_damping):
     """Trim and linearise the stroke-averaged design model at a forward speed (paper eqs. 10-11)."""
-    from guf.linear import linearisation_at
+    from guf.design.linear import linearisation_at
 
     lin = linearisation_at(_design_model(pitch_damping), speed_m_s)
     d = lin.to_dict()
@@ -182,7 +182,7 @@ def envelope_cmd(as_json, plot, max_speed_m_s, points):
     """Trim across forward speeds and the feedforward fits of paper eqs. 15-16."""
     import numpy as np
 
-    from guf.linear import envelope
+    from guf.design.linear import envelope
 
     env = envelope(_design_model(), np.linspace(0.0, max_speed_m_s, points))
     if plot is not None:
@@ -225,7 +225,7 @@ def run_group():
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def run_config_cmd(config_file, out, progress):
     """Run the experiment a TOML config describes; writes results.nc, summary.json, config.toml, run.png."""
-    from guf.config import load
+    from guf.experiments.config import load
     from guf.experiments import configured
 
     cfg = load(config_file)
@@ -247,7 +247,7 @@ def config_group():
 @config_group.command("default")
 def config_default():
     """Print the default config (the paper's experiment) as TOML."""
-    from guf.config import ExperimentConfig
+    from guf.experiments.config import ExperimentConfig
 
     click.echo(ExperimentConfig().to_toml(), nl=False)
 
@@ -256,7 +256,7 @@ def config_default():
 @click.argument("config_file", type=click.Path(path_type=Path, dir_okay=False))
 def config_check(config_file):
     """Validate a config and print it resolved (every default filled in)."""
-    from guf.config import load
+    from guf.experiments.config import load
 
     cfg = load(config_file)
     click.echo(f"# {config_file}: valid; run key {cfg.key()}")
@@ -276,7 +276,7 @@ def config_check(config_file):
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def sweep_cmd(sweep_file, out, workers, scheduler, shared_fs, progress):
     """Run a sweep of configs on Dask; reruns compute only the missing runs. Writes runs/, sweep.nc, sweep.png."""
-    from guf.sweep import load_spec, run_sweep
+    from guf.experiments.sweep import load_spec, run_sweep
 
     spec, folder = load_spec(sweep_file)
     out = out or Path("results") / "sweeps" / spec.name
@@ -365,7 +365,7 @@ def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, forw
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def design_cmd(preset, control_dt_ms, as_json):
     """The nested controller: design and margins of every loop (paper section III.C)."""
-    from guf.design import analysis
+    from guf.design.controller import analysis
     from guf.experiments.step import get_design
 
     d, _ = get_design(preset)
@@ -389,7 +389,7 @@ def design_cmd(preset, control_dt_ms, as_json):
 @click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True, help="Default coefficient set.")
 def report_forces(out, coefficients):
     """Hover trims for both coefficient sets, force breakdowns and figures."""
-    from guf.report import forces_report
+    from guf.experiments.forces_report import forces_report
 
     s = forces_report(out, model=_model(coefficients, 20))
     for cs, d in s["coefficient_sets"].items():
@@ -424,7 +424,7 @@ def vision_calibrate(out, eye_map, acceptance_deg, tau_ms):
 
 
 def _register_vision():
-    from guf.vision.cli import eye as _eye
+    from guf.cli.eye import eye as _eye
 
     app.add_command(_eye)
 

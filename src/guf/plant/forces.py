@@ -18,8 +18,8 @@ from scipy.optimize import least_squares
 from guf._version import __version__
 from guf.conventions import UNITS, deg_to_rad, khz_to_hz, rad_to_deg
 from guf.errors import EnvelopeError
-from guf.kinematics import COMMAND_LIMITS, WingCommand
-from guf.model import FlyModel, averaged_wrench
+from guf.plant.kinematics import COMMAND_LIMITS, WingCommand
+from guf.plant.model import FlyModel, averaged_wrench
 
 #: limits of the body state accepted by the force report (edge units)
 MAX_SPEED_M_S = 2.0

@@ -1,4 +1,4 @@
-"""Generators of the measured documents in docs/: each is ``python -m guf.studies.NAME [--out docs]``."""
+"""Generators of the measured documents in docs/: each is ``python -m guf.experiments.studies.NAME [--out docs]``."""
 
 from __future__ import annotations
 

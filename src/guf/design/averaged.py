@@ -1,7 +1,7 @@
 """The stroke-averaged design model (paper section III.A, eqs. 2-8).
 
 1. The full flapping model's wing force and pitching moment, averaged over a
-   wingbeat at fixed body velocity (``guf.model.averaged_wrench``), on a grid
+   wingbeat at fixed body velocity (``guf.plant.model.averaged_wrench``), on a grid
    over body-frame forward and vertical velocity, wingbeat frequency and mean
    stroke angle.
 2. A least-squares fit of every polynomial term up to total degree 3 in those
@@ -36,11 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from guf._version import __version__
-from guf.aero import body_wrench
+from guf.plant.aero import body_wrench
 from guf.conventions import G_MM_MS2
 from guf.errors import EnvelopeError
-from guf.kinematics import COMMAND_LIMITS, WingCommand
-from guf.model import FlyModel, _averaged
+from guf.io import cache_dir
+from guf.plant.kinematics import COMMAND_LIMITS, WingCommand
+from guf.plant.model import FlyModel, _averaged
 
 STATES = ("x_dot", "z_dot", "theta", "theta_dot")
 INPUTS = ("phi", "f")
@@ -106,10 +107,6 @@ def _average_many(model: FlyModel, pts: np.ndarray, n_phase: int) -> np.ndarray:
                   a.axis_frac, F, M, cg)
         out[i] = (F[0, 0] + F[1, 0], F[0, 2] + F[1, 2], M[0, 1] + M[1, 1], cg[0, 0], cg[0, 2], cg[1, 0], cg[1, 2])
     return out
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("GUF_CACHE_DIR", Path.home() / ".cache" / "guf"))
 
 
 @dataclass(frozen=True)

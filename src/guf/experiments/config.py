@@ -57,7 +57,7 @@ class _Section(BaseModel):
 
 
 class PlantConfig(_Section):
-    """The full flapping model (guf.plant)."""
+    """The full flapping model (guf.plant.flyplant)."""
 
     six_dof: bool = Field(False, description="leave out-of-plane motion free (default: held in the x-z plane)")
     steps_per_beat: int = Field(40, ge=8, le=4000, description="RK4 steps per wingbeat (docs/integrator.md)")

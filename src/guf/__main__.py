@@ -1,0 +1,5 @@
+"""python -m guf: the guf command."""
+
+from guf.cli import main
+
+main()

@@ -1,0 +1,1 @@
+"""Offline design: the stroke-averaged model, trim and linearisation, the controller design."""
