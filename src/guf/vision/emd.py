@@ -135,6 +135,23 @@ class EMDArray:
             x = x - self.hp_state
         return x
 
+    _STATE = ("_started", "x_old", "dA", "hist", "hp_state", "hp_prev")
+
+    def snapshot(self) -> dict:
+        """The array's state (copies): restoring it with :meth:`restore` and stepping on gives the same
+        responses bit for bit."""
+        return {k: (getattr(self, k).copy() if isinstance(getattr(self, k), np.ndarray) else getattr(self, k))
+                for k in self._STATE if hasattr(self, k)}
+
+    def restore(self, state: dict) -> None:
+        """Set the array's state to a :meth:`snapshot` (copied, so the snapshot stays unchanged)."""
+        for k in self._STATE:
+            if k in state:
+                v = state[k]
+                setattr(self, k, v.copy() if isinstance(v, np.ndarray) else v)
+            elif hasattr(self, k) and k != "_started":
+                delattr(self, k)
+
     def step(self, frame: np.ndarray) -> np.ndarray:
         """Advance by one step with receptor values ``frame`` (n_receptors,); returns the responses."""
         frame = np.asarray(frame, dtype=float)
@@ -153,7 +170,7 @@ class EMDArray:
         else:
             x = self._front(frame)
         emd_step(x, self.x_old, self.dA, self.pairs, self.a, self.b0, self.b1, self.out)
-        self.x_old = x
+        self.x_old = x.copy() if x is frame else x  # the caller may reuse its frame buffer
         return self.out
 
 
