@@ -1,7 +1,7 @@
 """Receptor frames per second: the 642-facet eye in the default corridor, one core.
 
 The default renderer (Renderer.of(eye, corridor()): the tables of the adaptive soft rule,
-guf.vision.render_table) from Python, one Renderer.render call per frame (pose check off), along a
+guf.vision.render.table) from Python, one Renderer.render call per frame (pose check off), along a
 flight through the corridor (x over 1 m, y within +-1 mm of the midline, z from 45 to 55 mm, the
 closed loop's region); its table is first filled for that region in a private cache on one thread
 (the fill time per node is reported). In the same run: the ring rule and the stripe-exact method
@@ -23,8 +23,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from guf.vision.eye import Eye  # noqa: E402
-from guf.vision.render import Renderer, cast_rays_reference, offset_directions, render_fine, render_frames_kernel  # noqa: E402
-from guf.vision.render_stripe import render_stripe_frames_kernel  # noqa: E402
+from guf.vision.render import (Renderer, cast_rays_reference, offset_directions, render_fine,  # noqa: E402
+                               render_frames_kernel, render_stripe_frames_kernel)
 from guf.vision.scene import arena, corridor  # noqa: E402
 
 #: corridor poses (mm) of the accuracy table: centre line at several heights, near a wall
@@ -129,11 +129,11 @@ def main(n_frames=4000):
     rr = Renderer.of(eye, sc, method="rings")
     R = np.tile(I3, (n_frames, 1, 1))
     out = np.empty((n_frames, eye.n_receptors))
-    (D, W, s2), scr = rr._args()
+    (D, W, s2), scr = rr.rings.ring_args()
     render_frames_kernel(D, W, s2, R[:2], P[:2], *scr, out[:2])
     best_k = min(_t(lambda: render_frames_kernel(D, W, s2, R, P, *scr, out)) for _ in range(3)) / n_frames
     rs = Renderer.of(eye, sc, method="stripe")
-    sargs = rs._stripe_args()
+    sargs = rs.rings.stripe_args()
     render_stripe_frames_kernel(eye.directions_E, R[:2], P[:2], *sargs, out[:2])
     n_s = n_frames // 8
     best_s = min(_t(lambda: render_stripe_frames_kernel(eye.directions_E, R[:n_s], P[:n_s], *sargs, out[:n_s]))

@@ -19,7 +19,7 @@ I3 = np.eye(3)
                                       (arena(), (10, -20, 40)), (noise_corridor(seed=1), (0, 0, 25)),
                                       (arena(stripes="horizontal", ceiling_height_mm=90.0), (20, 10, 30))])
 def test_numba_matches_numpy_reference(scene, p, method):
-    """Both compiled kernels (ring rule; stripe-exact, guf.vision.render_stripe) against their numpy twins."""
+    """Both compiled kernels (ring rule; stripe-exact, guf.vision.render.stripe) against their numpy twins."""
     r = Renderer.of(EYE, scene, method=method)
     R = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
     # 1e-12 of the texture's total amplitude (64 noise components sum their last-bit differences)
@@ -53,11 +53,11 @@ def test_blurred_grating_closed_form_ring_rule():
     """The ring rule alone (plane textures' default) on the same gratings, with its measured tolerances."""
     eq = np.nonzero(np.abs(EYE.directions_E[:, 2]) < 1e-9)[0]
     drho = math.radians(EYE.acceptance_deg)
-    from guf.vision.render import Sampling
+    from guf.vision.render import RingRule
     for n, tol in ((6, 0.005), (12, 0.005), (18, 0.0075), (24, 0.015)):
         sc = arena(radius_mm=200.0, n_cycles=n, contrast=1.0)
         A = sc.arrays()
-        v = Renderer(EYE, sc, Sampling.of(EYE), A, "rings", A).render((0, 0, 100.0), I3)[eq]  # no stripe part
+        v = RingRule.of(EYE).render(A, np.array([0, 0, 100.0]), I3, np.empty(EYE.n_receptors))[eq]  # no stripe part
         az = np.arctan2(EYE.directions_E[eq, 1], EYE.directions_E[eq, 0])
         lam = 2 * math.pi / n
         expect = 0.5 + 0.5 * math.exp(-math.pi**2 * drho**2 / (4 * math.log(2) * lam**2)) * np.cos(n * az)

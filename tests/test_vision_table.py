@@ -1,4 +1,4 @@
-"""The soft rule (guf.vision.render_soft) and its tables (guf.vision.render_table): kernels against their
+"""The soft rule (guf.vision.render.soft) and its tables (guf.vision.render.table): kernels against their
 numpy twins, the tables against the rule at and between grid nodes, the lazily filled disk cache, the
 fallbacks, and clear errors."""
 
@@ -9,10 +9,8 @@ import pytest
 
 from guf.errors import GufError
 from guf.vision.eye import Eye
-from guf.vision.render import Renderer
-from guf.vision.render_soft import (AdaptiveSoft, SoftRule, render_soft, render_soft_reference,
-                                    soft_integrals_reference)
-from guf.vision.render_table import CorridorTable, layout_of
+from guf.vision.render import (AdaptiveSoft, CorridorTable, Renderer, SoftRule, layout_of, render_soft,
+                               render_soft_reference, soft_integrals_reference)
 from guf.vision.scene import arena, corridor, floor, noise_corridor, walls
 
 EYE = Eye.icosphere()
@@ -50,7 +48,7 @@ def test_adaptive_rule_refines_only_where_needed():
     refined = stats[0]
     assert 0 < refined[0] < EYE.n_receptors / 2
     fine = render_soft(SoftRule.of(EYE, 81), a, (0, 0, 30), I3)
-    from guf.vision.render_soft import combine
+    from guf.vision.render.soft import combine
     v = combine(M, T, np.array([0, 0, 30.0]), a.geom, a.comp_start, a.comp, np.empty(EYE.n_receptors))
     # receptors that stopped at 41 differ from 81 by at most ~2x the tolerance
     assert np.max(np.abs(v - fine)) / 0.5 <= 3 * ad.tol

@@ -125,7 +125,7 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     the render method when it is not the default."""
     import hashlib
 
-    from guf.vision import render, render_soft, render_table
+    from guf.vision.render import METHOD_TAG, SOFT_TAG, TABLE_TAG
 
     h = hashlib.sha256()
     for a in (eye.directions_E, eye.pairs):
@@ -134,7 +134,7 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
         h.update(np.ascontiguousarray(x).tobytes())
     h.update(json.dumps([eye.acceptance_deg, float(a.background), asdict(emd), HEIGHT_MM,
-                         getattr(render, "METHOD_TAG", "rings-v1"), render_table.TABLE_TAG, render_soft.SOFT_TAG]
+                         METHOD_TAG, TABLE_TAG, SOFT_TAG]
                         + ([] if render_method == "auto" else [render_method]), default=str).encode())
     return h.hexdigest()[:16]
 

@@ -251,6 +251,14 @@ class SceneArrays:
     background: float
 
 
+def same_arrays(a: SceneArrays, b: SceneArrays) -> bool:
+    """True if a and b describe the same scene: the same object, or equal arrays and background."""
+    if a is b:
+        return True
+    return bool(a.background == b.background and all(np.array_equal(x, y) for x, y in (
+        (a.kind, b.kind), (a.geom, b.geom), (a.mean, b.mean), (a.comp_start, b.comp_start), (a.comp, b.comp))))
+
+
 @dataclass(frozen=True)
 class Scene:
     """A convex room: surfaces and a background luminance for rays that hit nothing."""

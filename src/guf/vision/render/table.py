@@ -2,7 +2,7 @@
 
 In the paper's corridor (a floor and two parallel walls along x, no ceiling) or over a lone floor,
 with the head level and heading along +x (the paper's longitudinal flight: R_WE = I), the
-receptors' integrals (guf.vision.render_soft) depend on the eye's position only through
+receptors' integrals (guf.vision.render.soft) depend on the eye's position only through
 
 * the global phase k.p + phase of each texture component, which is factored out exactly
   (the receptor reads M + sum_c amp_c Re[exp(i (k_c.p + phase_c)) T_c]), and
@@ -12,7 +12,7 @@ M and T_c are tabulated per receptor on a grid in zeta = ln(z - z_floor) and
 eta = ln(g_right / g_left) (the logs of the gaps: the steps are relative, fine near a surface,
 where the view changes fastest, and coarse far from it; a floor alone has no eta), and
 interpolated by cubic Lagrange polynomials (4 x 4 nodes). Grid nodes are computed on first use by
-the adaptive soft rule (guf.vision.render_soft.AdaptiveSoft) on worker threads, kept in memory and
+the adaptive soft rule (guf.vision.render.soft.AdaptiveSoft) on worker threads, kept in memory and
 in $GUF_CACHE_DIR (one file per node, written atomically), so the table fills only where the fly
 goes and later runs load it. A frame is then ~16 x 7 multiply-adds and one sincos per component
 per receptor: >= 5000 frames/s on one core (benchmarks/bench_eye.py).
@@ -20,7 +20,7 @@ per receptor: >= 5000 frames/s on one core (benchmarks/bench_eye.py).
 Exactness: at a grid node the table returns the adaptive soft rule's values (to rounding); between
 nodes the cubic interpolation error is measured in docs/vision.md. Poses outside the grid (closer
 than Z_MIN_MM to the floor or GAP_MIN_MM to a wall, above Z_MAX_MM) and any other attitude are
-rendered by the renderer's fallback (guf.vision.render.Renderer).
+rendered by the renderer's fallback (guf.vision.render.renderer.choose).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
-from guf.vision.render_soft import SOFT_TAG, AdaptiveSoft, MAX_COMPONENTS
-from guf.vision.scene import KIND_PLANE, SceneArrays
+from guf.vision.render.soft import MAX_COMPONENTS, SOFT_TAG, AdaptiveSoft
+from guf.vision.scene import KIND_PLANE, SceneArrays, same_arrays
 
 #: grid steps: in zeta (the relative change of the height between nodes, below Z_KNEE_MM; above it the
 #: step is TABLE_STEP x Z_KNEE_MM, so that the texture's phase moves little between nodes) and in eta
@@ -191,7 +191,7 @@ def reference_phase_rates(rule, sc: SceneArrays) -> np.ndarray:
 class CorridorTable:
     """The lazily filled table of one eye in one x-invariant scene (module docstring).
 
-    ``covers(p, R)``: the table applies; ``render(p, out)``: receptor values (n,). ``workers`` threads
+    ``covers(scene, (p, R))``: the table applies; ``render(p, out)``: receptor values (n,). ``workers`` threads
     compute missing nodes (default: the machine's cores); ``cache=False`` keeps them in memory only.
     """
 
@@ -284,7 +284,13 @@ class CorridorTable:
         v = math.log((p[1] - lay.y_right) / (lay.y_left - p[1])) / self.estep + self.ne_half if lay.lateral else 0.0
         return u, v
 
-    def covers(self, p, R) -> bool:
+    def covers(self, scene: SceneArrays, pose) -> bool:
+        """True if the table renders ``scene`` from ``pose`` = (p (3,) mm, R_WE (3, 3)): the scene is the
+        table's own (its arrays), the head is level and heading +x (R_WE = I to ATTITUDE_TOL) and p lies
+        inside the grid (Z_MIN_MM to Z_MAX_MM above the floor, GAP_MIN_MM from a wall or the ceiling)."""
+        if not same_arrays(scene, self.arrays):
+            return False
+        p, R = pose
         lay = self.layout
         if abs(R[0, 0] - 1.0) + abs(R[1, 1] - 1.0) + abs(R[2, 2] - 1.0) > ATTITUDE_TOL or \
                 abs(R[0, 1]) + abs(R[0, 2]) + abs(R[1, 0]) + abs(R[1, 2]) + abs(R[2, 0]) + abs(R[2, 1]) > ATTITUDE_TOL:
@@ -376,14 +382,14 @@ class CorridorTable:
     def _compute_and_store(self, k: int, m: int, f: Path) -> np.ndarray:
         a = self.compute_node(k, m)
         self.built += 1
-        from guf.io import _atomic
+        from guf.io import atomic
 
         def w(tmp):
             with open(tmp, "wb") as fh:
                 np.save(fh, a)
 
         try:
-            _atomic(f, w)
+            atomic(f, w)
         except OSError:
             pass  # a read-only cache still renders
         return a
@@ -425,7 +431,8 @@ class CorridorTable:
 
     # ---------------------------------------------------------------- frames
     def render(self, p, out: np.ndarray) -> np.ndarray:
-        """Receptor values (n,) at position p (covers(p, I) must hold)."""
+        """Receptor values (n,) into out at position p (3,) mm, head level heading +x (covers(scene, (p, I))
+        must hold)."""
         u, v = self.coords(p)
         k0, nk = self._axis(u, self.nz, self._wz)
         m0, nm = self._axis(v, self.ne, self._we)

@@ -8,7 +8,7 @@ normalised) samples G_sigma_g; each node's blob of width s = ``cells`` x the nod
 integrated analytically:
 
 * texture: every surface sinusoid seen along the node's direction d is blurred by the blob
-  with the quadratic phase of the ray-to-plane map (the pre-filter of guf.vision.render:
+  with the quadratic phase of the ray-to-plane map (the pre-filter of guf.vision.render.special:
   det(I - i s^2 H)^-1/2 exp(-s^2 kappa^T (I - i s^2 H)^-1 kappa / 2)), so texture finer than
   the grid fades to grey instead of aliasing (towards a horizon);
 * edges and horizons: the surface seen along d is the plane with the largest inverse
@@ -17,12 +17,12 @@ integrated analytically:
   front of the background) is a great circle; the blob's mass on the far side,
   Phi(-angle / s), is given to the runner-up (its mean and its texture along d) or to the
   background. A mean-luminance step is then integrated to second order in the node spacing
-  instead of the first order of point samples (guf.vision.render.render_fine).
+  instead of the first order of point samples (guf.vision.render.rings.render_fine).
 
 With the defaults (25 nodes across +-4 sigma_g, 489 nodes, s = 1.5 cells = 0.5 sigma) it
 meets 0.5 % of the contrast everywhere in the corridor, edges, horizons and vanishing points
 included (docs/vision.md), at ~60 frames/s. It is the integrand of the fast corridor tables
-(guf.vision.render_table), which store its per-component integrals.
+(guf.vision.render.table), which store its per-component integrals.
 
 The integrals are returned per component, without the component's global phase
 k.p + phase: for receptor r, ``M[r]`` (the mean luminance with the edges, background
@@ -30,7 +30,9 @@ included) and ``T[r, c]`` (complex) such that the receptor reads
 
     M[r] + sum_c amp_c Re[exp(i (k_c.p + phase_c)) T[r, c]].
 
-Planes only (a cylinder's curvature is not in the blob's pre-filter); :func:`supported`.
+Planes only (a cylinder's curvature is not in the blob's pre-filter); :func:`supported`. The rule
+objects: :class:`SoftRule` (one grid) and :class:`AdaptiveSoft` (a ladder of grids, the renderer's
+``method="soft"`` and the tables' integrand).
 """
 
 from __future__ import annotations
@@ -42,11 +44,11 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
-from guf.vision.render import blur_terms_reference, quadratic_blur_terms
-from guf.vision.render_stripe import _FA, _FL, _SQRT2, _wofz, _wofz_np
+from guf.vision.render.special import (FADDEEVA_A, FADDEEVA_L, SQRT2, blur_terms_reference, quadratic_blur_terms,
+                                       tangent_basis, wofz, wofz_np)
 from guf.vision.scene import KIND_PLANE, SceneArrays
 
-#: the rule's version, part of the eye tables' cache keys (guf.vision.render_table)
+#: the rule's version, part of the eye tables' cache keys (guf.vision.render.table)
 SOFT_TAG = "soft-v3"
 DEFAULT_GRID = 25
 DEFAULT_EXTENT = 4.0
@@ -85,8 +87,8 @@ class SoftRule:
 
     @classmethod
     def of(cls, eye, n_grid: int = DEFAULT_GRID, extent: float = DEFAULT_EXTENT, cells: float = DEFAULT_CELLS):
-        from guf.vision.render import tangent_basis
-
+        """The grid of ``eye`` (guf.vision.eye.Eye): n_grid nodes across +-extent sigma_g, blobs of cells
+        node spacings."""
         if not (isinstance(n_grid, (int, np.integer)) and n_grid >= 5):
             raise GufError(f"soft rule: n_grid must be an integer >= 5, got {n_grid!r}")
         if not (2.0 <= extent <= 8.0) or not (0.5 <= cells <= 4.0):
@@ -116,6 +118,17 @@ class SoftRule:
     def directions_E(self) -> np.ndarray:
         """Node directions (n, K, 3) in the eye frame."""
         return np.einsum("kj,njc->nkc", self.nodes, self.frames_E)
+
+    @staticmethod
+    def covers(scene: SceneArrays, pose=None) -> bool:
+        """True for a scene the rule renders (:func:`supported`: planes, at most MAX_COMPONENTS texture
+        components), from any pose (p_W (3,) mm, R_WE (3, 3))."""
+        return supported(scene)
+
+    def render(self, scene: SceneArrays, p_W_mm, R_WE, out: np.ndarray | None = None) -> np.ndarray:
+        """Receptor values (n,) into out (default: a new array), eye at p_W_mm (3,) mm with eye-to-world
+        rotation R_WE (3, 3): :func:`render_soft`."""
+        return render_soft(self, scene, p_W_mm, R_WE, out)
 
 
 # --------------------------------------------------------------------------
@@ -178,7 +191,7 @@ def _texture_acc(i, t, dx, dy, dz, geom, cstart, comp, s2, wgt, Tr, mode, hx, hy
             sq = math.sqrt(s2)
             ph = t * kdd
             far = (0.5 * wgt * math.exp(efar) * complex(math.cos(ph + e * kh), math.sin(ph + e * kh))
-                   * _wofz(complex(sq * kh, e / sq) / _SQRT2, fl, fa))
+                   * wofz(complex(sq * kh, e / sq) / SQRT2, fl, fa))
             if mode == 1:
                 full = wgt * math.exp(elin) * complex(math.cos(ph), math.sin(ph)) if elin >= -SKIP_EXPONENT else 0j
                 f = full - far
@@ -320,9 +333,9 @@ def soft_integrals_reference(rule: SoftRule, sc: SceneArrays, p_W_mm, R_WE):
     md = np.einsum("ij,ij->i", mv, D)
     mp = np.sqrt(np.maximum(np.einsum("ij,ij->i", mv, mv) - md * md, 1e-300))
     e = (wb - ws) / mp
-    edge = e / (rule.s * _SQRT2) <= EDGE_CUT
+    edge = e / (rule.s * SQRT2) <= EDGE_CUT
     h = -(mv - md[:, None] * D) / mp[:, None]
-    q = np.where(edge, 0.5 * erfc(e / (rule.s * _SQRT2)), 0.0)
+    q = np.where(edge, 0.5 * erfc(e / (rule.s * SQRT2)), 0.0)
     wk = np.tile(rule.weights, rule.frames_E.shape[0])
     means = np.r_[sc.mean, sc.background]
     bg = best == S  # nothing in front: background only
@@ -368,7 +381,7 @@ def soft_integrals_reference(rule: SoftRule, sc: SceneArrays, p_W_mm, R_WE):
                 keep = (elin >= -SKIP_EXPONENT) | (efar >= -SKIP_EXPONENT)
                 ph0 = t * kdd
                 far = np.where(keep, 0.5 * wk[sel] * np.exp(efar) * np.exp(1j * (ph0 + es * kh))
-                               * _wofz_np((sq * kh + 1j * es / sq) / _SQRT2), 0.0)
+                               * wofz_np((sq * kh + 1j * es / sq) / SQRT2), 0.0)
                 flin = np.where(elin >= -SKIP_EXPONENT, wk[sel] * np.exp(np.maximum(elin, -700.0)), 0.0) * np.exp(1j * ph0)
                 if mode == 1:
                     cut = np.where(keep, flin - far, 0.0)
@@ -382,6 +395,7 @@ def soft_integrals_reference(rule: SoftRule, sc: SceneArrays, p_W_mm, R_WE):
 
 
 def combine_reference(M, T, p_W_mm, sc: SceneArrays) -> np.ndarray:
+    """Receptor values (n,) from the integrals M (n,), T (n, C) at p_W_mm (3,) mm: the numpy twin of :func:`combine`."""
     p = np.asarray(p_W_mm, float)
     out = np.array(M, float)
     for i in range(sc.kind.size):
@@ -412,9 +426,22 @@ class AdaptiveSoft:
 
     @classmethod
     def of(cls, eye, levels=ADAPTIVE_LEVELS, tol: float = ADAPTIVE_TOL, cells: float = DEFAULT_CELLS):
+        """The ladder of ``eye`` (guf.vision.eye.Eye): one grid per entry of levels (nodes across), tolerance tol."""
         if len(levels) < 2:
             raise GufError(f"adaptive soft rule: at least two grids, got {levels!r}")
         return cls(tuple(SoftRule.of(eye, int(n), cells=cells) for n in levels), float(tol), float(eye.sigma_rad))
+
+    @staticmethod
+    def covers(scene: SceneArrays, pose=None) -> bool:
+        """True for a scene the rule renders (:func:`supported`: planes, at most MAX_COMPONENTS texture
+        components), from any pose (p_W (3,) mm, R_WE (3, 3)): 0.5 % of the contrast everywhere
+        (docs/vision.md)."""
+        return supported(scene)
+
+    def render(self, scene: SceneArrays, p_W_mm, R_WE, out: np.ndarray | None = None) -> np.ndarray:
+        """Receptor values (n,) into out (default: a new array), eye at p_W_mm (3,) mm with eye-to-world
+        rotation R_WE (3, 3): :func:`render_soft`."""
+        return render_soft(self, scene, p_W_mm, R_WE, out)
 
     def near_vanishing_points(self, sc: SceneArrays, R_WE, radius_sigma: float = POLE_RADIUS_SIGMA) -> np.ndarray:
         """Receptors (bool (n,)) whose axis lies within radius_sigma of a texture component's stripe
@@ -441,7 +468,7 @@ class AdaptiveSoft:
 
         def run(rule, rows, M, T):
             soft_integrals(rule.nodes, rule.weights, rule.s, rule.frames_E, rows, R, p, sc.kind, sc.geom, sc.mean,
-                           sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T)
+                           sc.comp_start, sc.comp, sc.background, FADDEEVA_L, FADDEEVA_A, M, T)
 
         rows = np.arange(n)
         M0, T0 = np.zeros(n), np.zeros((n, C), complex)
@@ -480,10 +507,11 @@ def render_soft(rule, sc: SceneArrays, p_W_mm, R_WE, out=None) -> np.ndarray:
         M = np.empty(n)
         T = np.empty((n, sc.comp.shape[0]), complex)
         soft_integrals(rule.nodes, rule.weights, rule.s, rule.frames_E, np.arange(n), R, p, sc.kind, sc.geom,
-                       sc.mean, sc.comp_start, sc.comp, sc.background, _FL, _FA, M, T)
+                       sc.mean, sc.comp_start, sc.comp, sc.background, FADDEEVA_L, FADDEEVA_A, M, T)
     return combine(M, T, p, sc.geom, sc.comp_start, sc.comp, np.empty(M.shape[0]) if out is None else out)
 
 
 def render_soft_reference(rule: SoftRule, sc: SceneArrays, p_W_mm, R_WE) -> np.ndarray:
+    """Receptor values (n,): the numpy twin of :func:`render_soft` for one grid."""
     M, T = soft_integrals_reference(rule, sc, p_W_mm, R_WE)
     return combine_reference(M, T, p_W_mm, sc)

@@ -33,7 +33,7 @@ frequency in the acceptance below HARD_KAPPA / sigma) a dense rule is used inste
 nodes over +-4.5 sigma, pre-filter 1.5 cells); a component whose lowest frequency exceeds
 GREY_KAPPA / sigma is grey and skipped. No trigonometric call per node: tan(psi0 + Delta) from
 sin Delta = sin(x_k) / cos(beta0); sin/cos and exp are polynomials (|error| < 1e-15) shared
-by the kernel and its numpy twin.
+by the kernel and its numpy twin (guf.vision.render.special).
 
 Edges and horizons
 ------------------
@@ -64,8 +64,8 @@ no lines beyond |x| = asin(cos beta0)); the fan is not grey (for an axis on the 
 point the average is cos(phi0) exp(-G) / 2), so errors reach several % there (docs/vision.md).
 
 Surfaces and textures the method does not cover (a cylinder's components with k_v != 0:
-horizontal stripes, noise on a cylinder wall) are rendered by the ray-sampled method of
-guf.vision.render for the whole scene (:func:`supported`).
+horizontal stripes, noise on a cylinder wall) are left to the ray-sampled ring rule
+(guf.vision.render.rings; :func:`supported`, :meth:`StripeRule.covers`).
 """
 
 from __future__ import annotations
@@ -78,6 +78,8 @@ from numpy.polynomial.hermite import hermgauss
 
 from dataclasses import dataclass
 
+from guf.vision.render.special import (FADDEEVA_A, FADDEEVA_L, INV_SQRT2PI, SQRT2, erfc_np, fexp, fexp_np, fsincos,
+                                       fsincos_np, norm_cdf, norm_cdf_np, wofz, wofz_np)
 from guf.vision.scene import KIND_PLANE, SceneArrays
 
 #: coarse rule (most receptors): Gauss-Hermite nodes of the sigma1 part and the pre-filter share f = s / sigma
@@ -107,24 +109,6 @@ CLAMP = 5.0
 TILT = 1.0
 #: components of receptors with a boundary within EXTENT_SIGMA use the dense rule
 EDGE_DENSE = False
-_FADDEEVA_N = 16
-_SQRT2 = math.sqrt(2.0)
-_INV_SQRTPI = 1.0 / math.sqrt(math.pi)
-_INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
-
-
-def faddeeva_coefficients(N: int = _FADDEEVA_N):
-    """Weideman (1994) rational approximation of w(z) = exp(-z^2) erfc(-iz), Im z >= 0: (L, a (N,))."""
-    M = 2 * N
-    k = np.arange(-M + 1, M)
-    L = math.sqrt(N / math.sqrt(2.0))
-    t = L * np.tan(k * np.pi / M / 2)
-    f = np.r_[0.0, np.exp(-t**2) * (L**2 + t**2)]
-    a = np.real(np.fft.fft(np.fft.fftshift(f))) / (2 * M)
-    return L, np.ascontiguousarray(np.flipud(a[1:N + 1]))
-
-
-_FL, _FA = faddeeva_coefficients()
 
 
 def node_rule(sigma: float, n_nodes: int = DEFAULT_NODES, prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION):
@@ -157,7 +141,7 @@ def supported(sc: SceneArrays) -> bool:
     return True
 
 
-def _pairs(sc: SceneArrays) -> np.ndarray:
+def boundary_pairs(sc: SceneArrays) -> np.ndarray:
     """(S, S+1) int: 1 where surface j (column S: the horizon) bounds surface i's visible region.
 
     An antiparallel plane's edge is the horizon itself (skipped); cylinders have no horizon."""
@@ -173,99 +157,55 @@ def _pairs(sc: SceneArrays) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class StripeRules:
-    """The two node rules of an eye (arrays) and its acceptance sigma."""
+class StripeRule:
+    """The stripe-exact rule of an eye: its two node rules (coarse, dense: arrays (sin x_k, cos x_k, x_k, w_k)
+    and the pre-filter width s, rad), its acceptance sigma (rad) and its receptor axes axes_E (n, 3), eye
+    frame. Parameters only: the scene is an argument of :meth:`render`."""
 
     coarse: tuple
     dense: tuple
     sigma: float
+    axes_E: np.ndarray
 
     @classmethod
-    def of(cls, sigma: float, n_nodes: int = DEFAULT_NODES, prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION,
-           dense_nodes: int = DENSE_NODES) -> "StripeRules":
+    def of(cls, eye, n_nodes: int = DEFAULT_NODES, prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION,
+           dense_nodes: int = DENSE_NODES) -> "StripeRule":
+        """The rule of ``eye`` (guf.vision.eye.Eye): n_nodes coarse Gauss-Hermite nodes with the pre-filter
+        share prefilter_fraction, dense_nodes uniform nodes where the phase is strongly non-linear."""
+        sigma = eye.sigma_rad
         c = node_rule(sigma, n_nodes, prefilter_fraction)
         d = dense_rule(sigma, dense_nodes)
         return cls(tuple(np.ascontiguousarray(a) for a in c[:4]) + (c[4],),
-                   tuple(np.ascontiguousarray(a) for a in d[:4]) + (d[4],), sigma)
+                   tuple(np.ascontiguousarray(a) for a in d[:4]) + (d[4],), sigma, eye.directions_E)
 
-# --------------------------------------------------------------------------
-# fast exp and sin/cos (polynomials; the kernel and the reference use the same formulas)
-# --------------------------------------------------------------------------
-_LOG2E = 1.4426950408889634
-_LN2 = 0.6931471805599453
-_PIO2_1 = 1.57079632673412561417e+00  # pi/2 in three parts (fdlibm): k * part exact for |k| < 2^20
-_PIO2_2 = 6.07710050630396597660e-11
-_PIO2_3 = 2.02226624871116645580e-21
-_TWO_OVER_PI = 0.6366197723675814
-_E2 = 1.0 / 2.0
-_E3 = 1.0 / 6.0
-_E4 = 1.0 / 24.0
-_E5 = 1.0 / 120.0
-_E6 = 1.0 / 720.0
-_E7 = 1.0 / 5040.0
-_E8 = 1.0 / 40320.0
-_E9 = 1.0 / 362880.0
-_E10 = 1.0 / 3628800.0
-_E11 = 1.0 / 39916800.0
-_S3 = -1.0 / 6.0
-_S5 = 1.0 / 120.0
-_S7 = -1.0 / 5040.0
-_S9 = 1.0 / 362880.0
-_S11 = -1.0 / 39916800.0
-_S13 = 1.0 / 6227020800.0
-_S15 = -1.0 / 1307674368000.0
-_C2 = -1.0 / 2.0
-_C4 = 1.0 / 24.0
-_C6 = -1.0 / 720.0
-_C8 = 1.0 / 40320.0
-_C10 = -1.0 / 3628800.0
-_C12 = 1.0 / 479001600.0
-_C14 = -1.0 / 87178291200.0
-_C16 = 1.0 / 20922789888000.0
+    @staticmethod
+    def covers(scene: SceneArrays, pose=None) -> bool:
+        """True if the rule integrates every component of ``scene`` (:func:`supported`), from any pose
+        (p_W (3,) mm, R_WE (3, 3)); accurate on one surface except near a stripe vanishing point, and to
+        0.2-1 % at edges and horizons (docs/vision.md)."""
+        return supported(scene)
 
+    def kernel_args(self, scene: SceneArrays, pairs: np.ndarray | None = None) -> tuple:
+        """The arguments of :func:`render_stripe_kernel` between p_W and out: the scene's arrays, its
+        boundary pairs (default :func:`boundary_pairs`), the node rules and the method's constants."""
+        a = scene
+        return ((a.kind, a.geom, a.mean, a.comp_start, a.comp, a.background,
+                 boundary_pairs(a) if pairs is None else pairs)
+                + tuple(self.coarse) + tuple(self.dense) + (self.sigma, HARD_RATIO, EDGE_DENSE, FADDEEVA_L, FADDEEVA_A))
 
-def _fexp_np(x):
-    """exp(x), |relative error| < 1e-15 (2^n x Taylor of 2^f, |f| <= 1/2)."""
-    t = x * _LOG2E
-    n = np.floor(t + 0.5)
-    f = (t - n) * _LN2
-    p = 1.0 + f * (1.0 + f * (_E2 + f * (_E3 + f * (_E4 + f * (_E5 + f * (_E6 + f * (_E7 + f * (_E8 + f * (_E9 + f * (_E10 + f * _E11))))))))))
-    return np.ldexp(p, n.astype(np.int64))
+    def render(self, scene: SceneArrays, p_W_mm, R_WE, out: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
+        """Receptor values (n,) into out by the compiled kernel: the eye at p_W_mm (3,) mm (world, contiguous
+        float) with eye-to-world rotation R_WE (3, 3); pairs: the scene's boundary_pairs if known."""
+        return render_stripe_kernel(self.axes_E, R_WE, p_W_mm, *self.kernel_args(scene, pairs), out)
 
-
-def _fsincos_np(x):
-    """(sin x, cos x), Cody-Waite reduction by pi/2 and Taylor polynomials on [-pi/4, pi/4]."""
-    k = np.floor(x * _TWO_OVER_PI + 0.5)
-    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
-    z = r * r
-    sn = r * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * (_S9 + z * (_S11 + z * (_S13 + z * _S15)))))))
-    cs = 1.0 + z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * (_C10 + z * (_C12 + z * (_C14 + z * _C16)))))))
-    q = k.astype(np.int64) & 3
-    sin = np.where(q == 0, sn, np.where(q == 1, cs, np.where(q == 2, -sn, -cs)))
-    cos = np.where(q == 0, cs, np.where(q == 1, -sn, np.where(q == 2, -cs, sn)))
-    return sin, cos
+    def render_reference(self, scene: SceneArrays, p_W_mm, R_WE) -> np.ndarray:
+        """Receptor values (n,): the numpy twin of :meth:`render`."""
+        return render_stripe_reference(self, self.axes_E, scene, p_W_mm, R_WE)
 
 
 # --------------------------------------------------------------------------
 # numpy reference (vectorised over receptors)
 # --------------------------------------------------------------------------
-_erfc_v = np.vectorize(math.erfc, otypes=[float])
-
-
-def _phi_np(x):
-    """Phi(x) (standard normal CDF) of a real array."""
-    return 0.5 * _erfc_v(-np.asarray(x, float) / _SQRT2)
-
-
-def _wofz_np(z):
-    """Faddeeva w(z), Im z >= 0 (Weideman)."""
-    Z = (_FL + 1j * z) / (_FL - 1j * z)
-    p = np.zeros_like(Z)
-    for c in _FA:
-        p = p * Z + c
-    return 2.0 * p / (_FL - 1j * z) ** 2 + _INV_SQRTPI / (_FL - 1j * z)
-
-
 def _damped_phi_np(Ec, pref, z, c):
     """pref exp(-Ec) (Phi(z) + c phi(z)) for complex arrays, stable where Im z is large."""
     out = np.where(np.real(z) > PHI_CUT, pref * np.exp(-Ec), 0j)
@@ -274,8 +214,8 @@ def _damped_phi_np(Ec, pref, z, c):
         zm, Em, pm, cm = z[mid], Ec[mid], pref[mid], c[mid]
         ex = np.exp(-Em - 0.5 * zm * zm)
         pos = np.real(zm) >= 0
-        wz = _wofz_np(np.where(pos, 1j, -1j) * zm / _SQRT2)
-        out[mid] = pm * (np.where(pos, np.exp(-Em) - 0.5 * ex * wz, 0.5 * ex * wz) + cm * _INV_SQRT2PI * ex)
+        wz = wofz_np(np.where(pos, 1j, -1j) * zm / SQRT2)
+        out[mid] = pm * (np.where(pos, np.exp(-Em) - 0.5 * ex * wz, 0.5 * ex * wz) + cm * INV_SQRT2PI * ex)
     return out
 
 
@@ -348,8 +288,8 @@ def _node_sum_np(rule, plane, geo, bnd, sigma):
         inv = np.where(ok, inv, 1.0)
         rr = np.sqrt(1.0 + B * B)
         qq = np.sqrt(2.0 * (rr + 1.0))
-        sn, cs = _fsincos_np(phi - E * B * inv)
-        val = _fexp_np(-ReE) * (0.5 * qq * cs - B / qq * sn) / rr
+        sn, cs = fsincos_np(phi - E * B * inv)
+        val = fexp_np(-ReE) * (0.5 * qq * cs - B / qq * sn) / rr
     Eb, MX, MS, near, has, tb = bnd
     live = np.zeros(B.shape, bool)
     for ib in range(Eb.shape[0]):
@@ -390,8 +330,8 @@ def _node_sum_np(rule, plane, geo, bnd, sigma):
             if np.any(oth):
                 Dr = np.sqrt(ms * ms * sigma * sigma + mx * mx * s2)
                 Ar = a0 / Dr
-                rf = np.where(oth, rf * (_phi_np(Ar) + sk / Dr * np.exp(-0.5 * Ar * Ar) * _INV_SQRT2PI), rf)
-        sn, cs = _fsincos_np(phi)
+                rf = np.where(oth, rf * (norm_cdf_np(Ar) + sk / Dr * np.exp(-0.5 * Ar * Ar) * INV_SQRT2PI), rf)
+        sn, cs = fsincos_np(phi)
         val = np.where(live, rf * (np.real(cf) * cs - np.imag(cf) * sn), val)
     return np.where(ok, val, 0.0) @ wk
 
@@ -420,7 +360,7 @@ def _kappa_np(sxk, cxk, plane, geo):
     return np.where(ok, kap, np.inf)
 
 
-def render_stripe_reference(rules: StripeRules, dirs_E, sc: SceneArrays, p_W_mm, R_WE,
+def render_stripe_reference(rules: StripeRule, dirs_E, sc: SceneArrays, p_W_mm, R_WE,
                             hard_ratio: float = HARD_RATIO, edge_dense: bool = EDGE_DENSE) -> np.ndarray:
     """Receptor values (n,): the numpy twin of :func:`render_stripe_kernel`."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -433,7 +373,7 @@ def _render_stripe_reference(rules, dirs_E, sc, p_W_mm, R_WE, hard_ratio, edge_d
     D = np.asarray(dirs_E, float) @ np.asarray(R_WE, float).T
     n = D.shape[0]
     S = sc.kind.size
-    pairs = _pairs(sc)
+    pairs = boundary_pairs(sc)
     W = np.empty((S, n))
     GW = np.empty((S, n, 3))
     for i in range(S):
@@ -458,7 +398,7 @@ def _render_stripe_reference(rules, dirs_E, sc, p_W_mm, R_WE, hard_ratio, edge_d
         visible = np.all(Eb <= lim, axis=0)
         Eb = np.where(visible[None, :] & (Eb >= -lim), Eb, -np.inf)
         act = np.isfinite(Eb)
-        P = np.where(visible, np.prod(np.where(act, 0.5 * _erfc_v(np.where(act, Eb, 0.0) / (sigma * _SQRT2)), 1.0), axis=0), 0.0)
+        P = np.where(visible, np.prod(np.where(act, 0.5 * erfc_np(np.where(act, Eb, 0.0) / (sigma * SQRT2)), 1.0), axis=0), 0.0)
         out += (sc.mean[i] - sc.background) * P
         near = np.argmin(np.where(act, np.abs(Eb), np.inf), axis=0) if Eb.shape[0] else np.zeros(n, np.int64)
         has = np.any(act, axis=0)
@@ -518,46 +458,6 @@ def _render_stripe_reference(rules, dirs_E, sc, p_W_mm, R_WE, hard_ratio, edge_d
 # --------------------------------------------------------------------------
 # compiled kernel (the scalar twin of the reference above)
 # --------------------------------------------------------------------------
-@njit(cache=True, inline="always")
-def _fexp(x):
-    t = x * _LOG2E
-    n = np.floor(t + 0.5)
-    f = (t - n) * _LN2
-    p = 1.0 + f * (1.0 + f * (_E2 + f * (_E3 + f * (_E4 + f * (_E5 + f * (_E6 + f * (_E7 + f * (_E8 + f * (_E9 + f * (_E10 + f * _E11))))))))))
-    return math.ldexp(p, int(n))
-
-
-@njit(cache=True, inline="always")
-def _fsincos(x):
-    k = np.floor(x * _TWO_OVER_PI + 0.5)
-    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
-    z = r * r
-    sn = r * (1.0 + z * (_S3 + z * (_S5 + z * (_S7 + z * (_S9 + z * (_S11 + z * (_S13 + z * _S15)))))))
-    cs = 1.0 + z * (_C2 + z * (_C4 + z * (_C6 + z * (_C8 + z * (_C10 + z * (_C12 + z * (_C14 + z * _C16)))))))
-    q = int(k) & 3
-    if q == 0:
-        return sn, cs
-    if q == 1:
-        return cs, -sn
-    if q == 2:
-        return -sn, -cs
-    return -cs, sn
-
-
-@njit(cache=True)
-def _phi(x):
-    return 0.5 * math.erfc(-x / _SQRT2)
-
-
-@njit(cache=True)
-def _wofz(z, fl, fa):
-    Z = (fl + 1j * z) / (fl - 1j * z)
-    p = 0j
-    for c in fa:
-        p = p * Z + c
-    return 2.0 * p / (fl - 1j * z) ** 2 + _INV_SQRTPI / (fl - 1j * z)
-
-
 @njit(cache=True)
 def _damped_phi(Ec, pref, z, c, fl, fa):
     """pref exp(-Ec) (Phi(z) + c phi(z)), stable where Im z is large."""
@@ -567,8 +467,8 @@ def _damped_phi(Ec, pref, z, c, fl, fa):
         return 0j
     ex = np.exp(-Ec - 0.5 * z * z)
     if z.real >= 0:
-        return pref * (np.exp(-Ec) - 0.5 * ex * _wofz(1j * z / _SQRT2, fl, fa) + c * _INV_SQRT2PI * ex)
-    return pref * (0.5 * ex * _wofz(-1j * z / _SQRT2, fl, fa) + c * _INV_SQRT2PI * ex)
+        return pref * (np.exp(-Ec) - 0.5 * ex * wofz(1j * z / SQRT2, fl, fa) + c * INV_SQRT2PI * ex)
+    return pref * (0.5 * ex * wofz(-1j * z / SQRT2, fl, fa) + c * INV_SQRT2PI * ex)
 
 
 @njit(cache=True)
@@ -631,8 +531,8 @@ def _node_sum(sx, cx, xk, wk, s, sigma, plane, cb, X0, Y0, G, phi0, ux0, uy0, ox
             # Re[(1 - iB)^-1/2 exp(-E (1 + iB) / (1 + B^2)) exp(i phi)], (1 - iB)^-1/2 = (1 + iB)^1/2 / r
             rr = math.sqrt(1.0 + B * B)
             qq = math.sqrt(2.0 * (rr + 1.0))
-            sn, cs = _fsincos(phi - E * B * inv)
-            acc += wk[k] * _fexp(-ReE) * (0.5 * qq * cs - B / qq * sn) / rr
+            sn, cs = fsincos(phi - E * B * inv)
+            acc += wk[k] * fexp(-ReE) * (0.5 * qq * cs - B / qq * sn) / rr
             continue
         pref = 1.0 / np.sqrt(1.0 - 1j * B)
         Ec = ReE + 1j * (E * B * inv)
@@ -654,8 +554,8 @@ def _node_sum(sx, cx, xk, wk, s, sigma, plane, cb, X0, Y0, G, phi0, ux0, uy0, ox
             else:
                 Dr = math.sqrt(ms * ms * sigma * sigma + mx * mx * s2)
                 Ar = a0 / Dr
-                rf *= _phi(Ar) + sk / Dr * math.exp(-0.5 * Ar * Ar) * _INV_SQRT2PI
-        sn, cs = _fsincos(phi)
+                rf *= norm_cdf(Ar) + sk / Dr * math.exp(-0.5 * Ar * Ar) * INV_SQRT2PI
+        sn, cs = fsincos(phi)
         acc += wk[k] * rf * (cf.real * cs - cf.imag * sn)
     return acc
 
@@ -686,7 +586,7 @@ def render_stripe_kernel(dirs_E, R_WE, p_W, kind, geom, mean, cstart, comp, back
                          c_sx, c_cx, c_xk, c_wk, c_s, d_sx, d_cx, d_xk, d_wk, d_s, sigma,
                          hard_ratio, edge_dense, fl, fa, out):
     """Receptor values into out (n,); dirs_E (n, 3) eye-frame axes, R_WE (3, 3), p_W (3,) mm, scene arrays
-    as SceneArrays, pairs from _pairs, the coarse (c_*) and dense (d_*) node rules, sigma (rad)."""
+    as SceneArrays, pairs from boundary_pairs, the coarse (c_*) and dense (d_*) node rules, sigma (rad)."""
     n = dirs_E.shape[0]
     S = kind.shape[0]
     C = comp.shape[0]
@@ -785,7 +685,7 @@ def render_stripe_kernel(dirs_E, R_WE, p_W, kind, geom, mean, cstart, comp, back
             near = -1
             best = np.inf
             for b_ in range(nb):
-                P *= 0.5 * math.erfc(be[b_] / (sigma * _SQRT2))
+                P *= 0.5 * math.erfc(be[b_] / (sigma * SQRT2))
                 if abs(be[b_]) < best:
                     best = abs(be[b_])
                     near = b_

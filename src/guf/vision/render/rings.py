@@ -29,10 +29,10 @@ The footprint grows with distance and obliquity, so distant texture fades to
 the surface's mean luminance (grey) without aliasing, as in the paper's Fig. 4.
 
 Components whose luminance depends on one angle only are better integrated along their
-stripes (guf.vision.render_stripe): :class:`Renderer` renders a cylinder's vertical stripes
-that way by default, and every plane component as well with ``method="stripe"`` (more
-accurate on one surface and at edges, slower; docs/vision.md); everything else (means, the
-other components) by the ring rule above. The two parts are summed.
+stripes (guf.vision.render.stripe): the renderer (guf.vision.render.renderer.SplitRule) gives
+a cylinder's vertical stripes to that rule by default, and every plane component as well with
+``method="stripe"`` (more accurate on one surface and at edges, slower; docs/vision.md);
+everything else (means, the other components) to the ring rule here. The two parts are summed.
 """
 
 from __future__ import annotations
@@ -41,11 +41,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.polynomial.laguerre import laggauss
 
 from guf.errors import GufError
 from guf.vision.eye import Eye
-from guf.vision.scene import KIND_CYLINDER, KIND_PLANE, Scene, SceneArrays
+from guf.vision.render.special import blur_terms_reference, quadratic_blur_terms, tangent_basis
+from guf.vision.scene import KIND_PLANE, SceneArrays
 
 #: default quadrature: rings of (n per ring) points at Gauss-Laguerre radii, and the pre-filter share
 DEFAULT_RINGS = (6,)
@@ -73,16 +75,6 @@ def ring_rule(rings=DEFAULT_RINGS) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(P), np.concatenate(W)
 
 
-def tangent_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (n, 3) perpendicular to each unit vector of d (n, 3) and to each other."""
-    d = np.atleast_2d(d)
-    ref = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
-    e1 = np.cross(ref, d)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(d, e1)
-    return e1, e2
-
-
 def offset_directions(d: np.ndarray, offsets_rad: np.ndarray) -> np.ndarray:
     """Directions (n, K, 3) at angular offsets (K, 2) (azimuthal-equidistant tangent coordinates) from d (n, 3)."""
     e1, e2 = tangent_basis(d)
@@ -97,10 +89,12 @@ def offset_directions(d: np.ndarray, offsets_rad: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class Sampling:
-    """Precomputed quadrature of an eye: parameters, no state.
+class RingRule:
+    """The ring rule of an eye: its precomputed quadrature (parameters, no state; the scene is an argument
+    of :meth:`render`).
 
-    dirs_E (n, K, 3): sample directions in the eye frame; weights (K,); sigma2_rad: the pre-filter width.
+    dirs_E (n, K, 3): sample directions in the eye frame; weights (K,); sigma_rad: the acceptance,
+    sigma2_rad: the pre-filter width (rad).
     """
 
     dirs_E: np.ndarray
@@ -109,7 +103,7 @@ class Sampling:
     sigma2_rad: float
 
     @classmethod
-    def of(cls, eye: Eye, rings=DEFAULT_RINGS, prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION) -> "Sampling":
+    def of(cls, eye: Eye, rings=DEFAULT_RINGS, prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION) -> "RingRule":
         """prefilter_fraction f = sigma2 / sigma in [0, 1): the share of the blur done analytically."""
         if not (0.0 <= prefilter_fraction < 1.0):
             raise GufError(f"prefilter_fraction must lie in [0, 1), got {prefilter_fraction}")
@@ -119,6 +113,30 @@ class Sampling:
         P, W = ring_rule(rings)
         D = offset_directions(eye.directions_E, P * s1)
         return cls(np.ascontiguousarray(D), np.ascontiguousarray(W), sigma, s2)
+
+    @staticmethod
+    def covers(scene: SceneArrays, pose=None) -> bool:
+        """True: the rule renders every scene (planes and vertical cylinders) from every pose (p_W (3,) mm,
+        R_WE (3, 3)), the fast approximate fallback (0.1-3 % of the contrast on one surface, more at edges
+        and horizons; docs/vision.md)."""
+        return True
+
+    def kernel_args(self, scene: SceneArrays) -> tuple:
+        """((dirs_E, weights, sigma2^2), (scene arrays)): the arguments of :func:`render_kernel` before R_WE
+        and after p_W."""
+        a = scene
+        return (self.dirs_E, self.weights, self.sigma2_rad**2), (a.kind, a.geom, a.mean, a.comp_start, a.comp,
+                                                                  a.background)
+
+    def render(self, scene: SceneArrays, p_W_mm, R_WE, out: np.ndarray) -> np.ndarray:
+        """Receptor values (n,) into out by the compiled kernel: the eye at p_W_mm (3,) mm (world, contiguous
+        float) with eye-to-world rotation R_WE (3, 3)."""
+        (D, W, s2), sc = self.kernel_args(scene)
+        return render_kernel(D, W, s2, R_WE, p_W_mm, *sc, out)
+
+    def render_reference(self, scene: SceneArrays, p_W_mm, R_WE) -> np.ndarray:
+        """Receptor values (n,): the numpy twin of :meth:`render`."""
+        return render_reference(self, scene, p_W_mm, R_WE)
 
 
 # --------------------------------------------------------------------------
@@ -219,22 +237,13 @@ def _blur_factor_reference(kap, npp, nd, s2, phase):
     return np.exp(-g * A) / np.sqrt(np.sqrt(m2)) * np.cos(phase + g * B - 0.5 * np.arctan(B / A))
 
 
-def blur_terms_reference(aa, ab, bb, s2):
-    """(A, B, |det M|^2, g) of the quadratic-phase pre-filter from kap.kap, kap.b and b.b (arrays): the
-    numpy twin of quadratic_blur_terms (see _blur_factor_reference)."""
-    A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
-    B = 2.0 * s2 * ab
-    m2 = A * A + B * B
-    return A, B, m2, 0.5 * s2 * aa / m2
-
-
-def render_reference(sampling: Sampling, sc: SceneArrays, p_W_mm, R_WE) -> np.ndarray:
-    """Receptor values (n,): plain numpy version of :func:`render` (the reference for the compiled kernel)."""
+def render_reference(rule: RingRule, sc: SceneArrays, p_W_mm, R_WE) -> np.ndarray:
+    """Receptor values (n,): plain numpy version of :func:`render_kernel` (the reference for the compiled kernel)."""
     p = np.asarray(p_W_mm, float)
-    D = sampling.dirs_E @ np.asarray(R_WE, float).T  # (n, K, 3) world
+    D = rule.dirs_E @ np.asarray(R_WE, float).T  # (n, K, 3) world
     n, K, _ = D.shape
-    L = luminance_reference(sc, p, D.reshape(-1, 3), sampling.sigma2_rad).reshape(n, K)
-    return L @ sampling.weights
+    L = luminance_reference(sc, p, D.reshape(-1, 3), rule.sigma2_rad).reshape(n, K)
+    return L @ rule.weights
 
 
 def render_fine(eye: Eye, sc: SceneArrays, p_W_mm, R_WE, receptors=None, n_grid: int = 401,
@@ -275,30 +284,8 @@ def render_fine(eye: Eye, sc: SceneArrays, p_W_mm, R_WE, receptors=None, n_grid:
 # --------------------------------------------------------------------------
 # compiled kernel
 # --------------------------------------------------------------------------
-from numba import njit  # noqa: E402
-
-
 #: components attenuated by more than exp(-30) ~ 1e-13 are skipped by the kernel (distant texture is grey)
 _SKIP_EXPONENT = 30.0
-
-
-@njit(cache=True, inline="always")
-def quadratic_blur_terms(kx, ky, kz, dx, dy, dz, nx, ny, nz, nd, bx, by, bz, bb, t, s2):
-    """The pre-filter of a surface sinusoid k (world, rad/mm) seen along d at distance t on a plane of normal
-    n (nd = n.d; b = n_perp / nd, bb = b.b), for a Gaussian of variance s2 (rad^2) with the quadratic
-    phase of the ray-to-plane map: (k.d, kappa (3), kappa.kappa, A, B, |det M|^2, g) with det M = A + iB and
-    the blurred sinusoid exp(-g A) |det M|^-1/2 cos(phase + g B - atan(B / A) / 2) (module docstring)."""
-    kdd = kx * dx + ky * dy + kz * dz
-    kd = kdd / nd
-    ax = t * (kx - kd * nx)
-    ay = t * (ky - kd * ny)
-    az = t * (kz - kd * nz)
-    aa = ax * ax + ay * ay + az * az
-    ab = ax * bx + ay * by + az * bz
-    A = 1.0 + s2 * s2 * (aa * bb - ab * ab)
-    B = 2.0 * s2 * ab
-    m2 = A * A + B * B
-    return kdd, ax, ay, az, aa, A, B, m2, 0.5 * s2 * aa / m2
 
 
 @njit(cache=True, inline="always")
@@ -399,162 +386,3 @@ def render_frames_kernel(dirs_E, weights, s2, R_WE, p_W, kind, geom, mean, cstar
     for i in range(p_W.shape[0]):
         render_kernel(dirs_E, weights, s2, R_WE[i], p_W[i], kind, geom, mean, cstart, comp, background, out[i])
     return out
-
-
-#: the renderer's method, part of cached calibrations' keys (guf.vision.calibrate)
-METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1"
-#: auto (default): the soft-rule tables where they apply (guf.vision.render_table), else rings;
-#: table: the same, but a scene the tables do not cover is an error; soft: the adaptive soft rule
-#: (guf.vision.render_soft) at every pose (accurate, slow); rings, stripe: the fast approximate rules
-METHODS = ("auto", "table", "soft", "rings", "stripe")
-
-
-def split_components(sc: SceneArrays, stripe_mask: np.ndarray) -> tuple[SceneArrays, SceneArrays]:
-    """(rest, stripe): the scene without the masked components, and the masked components alone on surfaces
-    whose mean luminance is the background (so that rendering it adds texture only)."""
-    keep, take, s_keep, s_take = [], [], [0], [0]
-    for i in range(sc.kind.size):
-        rows = np.arange(sc.comp_start[i], sc.comp_start[i + 1])
-        keep += list(rows[~stripe_mask[rows]])
-        take += list(rows[stripe_mask[rows]])
-        s_keep.append(len(keep))
-        s_take.append(len(take))
-    rest = SceneArrays(sc.kind, sc.geom, sc.mean, np.array(s_keep, np.int64),
-                       np.ascontiguousarray(sc.comp[keep].reshape(-1, 4)), sc.background)
-    stripe = SceneArrays(sc.kind, sc.geom, np.full(sc.kind.size, sc.background), np.array(s_take, np.int64),
-                         np.ascontiguousarray(sc.comp[take].reshape(-1, 4)), sc.background)
-    return rest, stripe
-
-
-def stripe_components(sc: SceneArrays, method: str) -> np.ndarray:
-    """Components rendered by the stripe-exact method (guf.vision.render_stripe): a cylinder's vertical
-    stripes always; with method="stripe" also every plane component."""
-    mask = np.zeros(sc.comp.shape[0], bool)
-    for i in range(sc.kind.size):
-        rows = slice(sc.comp_start[i], sc.comp_start[i + 1])
-        if sc.kind[i] == KIND_CYLINDER:
-            mask[rows] = sc.comp[rows, 1] == 0.0
-        elif method == "stripe":
-            mask[rows] = True
-    return mask
-
-
-@njit(cache=True)
-def pose_clear(kind, geom, p):
-    """True if the point p (3,) is finite and strictly inside every plane's and cylinder's free space
-    (the compiled fast path of Scene.check_pose, which names the problem when this is False)."""
-    for k in range(3):
-        if not np.isfinite(p[k]):
-            return False
-    for i in range(kind.shape[0]):
-        if kind[i] == 0:
-            if p[0] * geom[i, 0] + p[1] * geom[i, 1] + p[2] * geom[i, 2] - geom[i, 3] <= 0.0:
-                return False
-        elif math.hypot(p[0] - geom[i, 0], p[1] - geom[i, 1]) >= geom[i, 2]:
-            return False
-    return True
-
-
-@dataclass(frozen=True, eq=False)
-class Renderer:
-    """Receptor renderer of one eye in one scene (parameters only: sampling and flattened scene).
-
-    ``render(p_W_mm, R_WE)`` returns the receptor values (n,) for the eye at p_W_mm (3,) mm (world)
-    with eye-to-world rotation R_WE (3, 3); see guf.vision.eye.eye_rotation.
-
-    Two methods share the work: components rendered by the stripe-exact 1-D method
-    (guf.vision.render_stripe; a cylinder's vertical stripes by default, every plane and cylinder
-    vertical-stripe component with ``method="stripe"``) and the rest (means, plane textures by default)
-    by the ray-sampled ring rule above. ``arrays`` is the whole scene; ``ring_arrays`` and
-    ``stripe_arrays`` are its two parts (stripe_arrays None when the stripe method has nothing to do).
-    """
-
-    eye: Eye
-    scene: Scene
-    sampling: Sampling
-    arrays: SceneArrays
-    method: str = "rings"
-    ring_arrays: SceneArrays | None = None
-    stripe_arrays: SceneArrays | None = None
-    stripe_rules: object = None
-    stripe_pairs: np.ndarray | None = None
-    table: object = None
-    soft: object = None
-
-    @classmethod
-    def of(cls, eye: Eye, scene: Scene, rings=DEFAULT_RINGS,
-           prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION, method: str = "auto",
-           table_cache: bool = True, workers: int | None = None) -> "Renderer":
-        """method: see METHODS. The table (auto, table) is filled lazily and kept in $GUF_CACHE_DIR
-        (``table_cache=False``: memory only) by ``workers`` threads (default: every core)."""
-        if method not in METHODS:
-            raise GufError(f"unknown render method {method!r}: choose one of {', '.join(METHODS)}")
-        from guf.vision import render_soft as rsoft
-        from guf.vision import render_stripe as rs
-        from guf.vision import render_table as rt
-
-        a = scene.arrays()
-        table = soft = None
-        if method in ("auto", "table"):
-            if rt.layout_of(a) is not None:
-                table = rt.CorridorTable(eye, scene, cache=table_cache, workers=workers)
-            elif method == "table":
-                raise GufError(f"render method 'table': scene {scene.name!r} is not made of planes along x (a floor, "
-                               "optionally a ceiling, two walls or none; use 'auto', 'soft' or 'rings')")
-        if method == "soft":
-            if not rsoft.supported(a):
-                raise GufError(f"render method 'soft' covers scenes of planes with at most {rsoft.MAX_COMPONENTS} "
-                               f"texture components; scene {scene.name!r} is not one")
-            soft = rsoft.AdaptiveSoft.of(eye)
-        rest, stripe = split_components(a, stripe_components(a, method))
-        if stripe.comp.shape[0] == 0:
-            stripe, rules, pairs = None, None, None
-        else:
-            rules, pairs = rs.StripeRules.of(eye.sigma_rad), rs._pairs(stripe)
-        return cls(eye, scene, Sampling.of(eye, rings, prefilter_fraction), a, method, rest, stripe, rules, pairs,
-                   table, soft)
-
-    def _args(self):
-        a = self.ring_arrays
-        s = self.sampling
-        return (s.dirs_E, s.weights, s.sigma2_rad**2), (a.kind, a.geom, a.mean, a.comp_start, a.comp, a.background)
-
-    def _stripe_args(self):
-        from guf.vision import render_stripe as rs
-
-        a, r = self.stripe_arrays, self.stripe_rules
-        return ((a.kind, a.geom, a.mean, a.comp_start, a.comp, a.background, self.stripe_pairs)
-                + tuple(r.coarse) + tuple(r.dense) + (r.sigma, rs.HARD_RATIO, rs.EDGE_DENSE, rs._FL, rs._FA))
-
-    def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
-        p = np.ascontiguousarray(p_W_mm, dtype=float)
-        if check and not (p.shape == (3,) and pose_clear(self.arrays.kind, self.arrays.geom, p)):
-            self.scene.check_pose(p)  # the slow path names the problem (and passes the rare pose on a margin)
-        R = np.ascontiguousarray(R_WE, dtype=float)
-        out = np.empty(self.eye.n_receptors) if out is None else out
-        if self.table is not None and self.table.covers(p, R):
-            return self.table.render(p, out)
-        if self.soft is not None:
-            from guf.vision.render_soft import render_soft
-
-            return render_soft(self.soft, self.arrays, p, R, out)
-        (D, W, s2), sc = self._args()
-        render_kernel(D, W, s2, R, p, *sc, out)
-        if self.stripe_arrays is not None:
-            from guf.vision import render_stripe as rs
-
-            extra = rs.render_stripe_kernel(self.eye.directions_E, R, p, *self._stripe_args(),
-                                            np.empty(self.eye.n_receptors))
-            out += extra - self.stripe_arrays.background
-        return out
-
-    def render_reference(self, p_W_mm, R_WE) -> np.ndarray:
-        """The numpy twin of the fallback rules (rings and stripe; the table and the soft rule have their
-        own twins in guf.vision.render_soft)."""
-        v = render_reference(self.sampling, self.ring_arrays, p_W_mm, R_WE)
-        if self.stripe_arrays is not None:
-            from guf.vision import render_stripe as rs
-
-            v = v + rs.render_stripe_reference(self.stripe_rules, self.eye.directions_E, self.stripe_arrays,
-                                               p_W_mm, R_WE) - self.stripe_arrays.background
-        return v
