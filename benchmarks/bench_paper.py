@@ -14,16 +14,18 @@ import time
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 os.environ.setdefault("GUF_CACHE_DIR", tempfile.mkdtemp(prefix="guf_bench_"))
 
-from guf.experiments.paper import PAPER_EXPERIMENT  # noqa: E402
-from guf.experiments.step import run  # noqa: E402
+from guf.experiments.presets import preset  # noqa: E402
+from guf.experiments.run import run  # noqa: E402
+
+PAPER = preset("paper")
 
 
 def main():
-    run(PAPER_EXPERIMENT, progress=False)  # compile, calibrate the filters, build the fit
+    run(PAPER)  # compile, calibrate the filters, build the fit
     t0 = time.perf_counter()
-    res = run(PAPER_EXPERIMENT, progress=False)
+    res = run(PAPER)
     total = time.perf_counter() - t0
-    w = res["summary"]["wall_time_s"]
+    w = dict(res.wall_time_s)
     # the plant alone for the same steps (5000 periods of ceil(Ts spb f) steps at the mean f), to split
     # the compiled call into plant and controller
     import math
@@ -33,7 +35,7 @@ def main():
     from guf.plant.kinematics import WingCommand
     from guf.plant.flyplant import FlyPlant, initial_state
 
-    full = res["full"]
+    full = res.result
     f_mean = float(np.mean(full.command[:, 1]))
     plant = FlyPlant(longitudinal=True)
     m = math.ceil(1.0 * plant.steps_per_beat * f_mean - 1e-9)
@@ -47,11 +49,11 @@ def main():
     w_plant = time.perf_counter() - t0
     w["plant_alone_same_steps_from_python_s"] = w_plant
     loop = w["plant_and_controller_s"] + w["sensors_s"]  # eye/emd/filters are parts of sensors
-    print(json.dumps({"benchmark": "paper", "simulated_ms": PAPER_EXPERIMENT.duration_ms,
+    print(json.dumps({"benchmark": "paper", "simulated_ms": PAPER.duration_ms,
                       "note": "plant_alone_same_steps_from_python_s calls the plant from Python once per 1 ms "
                               "(5000 calls), so it bounds the plant's share from above; the controller is the "
                               "rest of plant_and_controller_s",
-                      "loop_wall_s": loop, "realtime_factor": PAPER_EXPERIMENT.duration_ms / 1000.0 / loop,
+                      "loop_wall_s": loop, "realtime_factor": PAPER.duration_ms / 1000.0 / loop,
                       "share": {"plant_and_controller (compiled, one call per 5 ms vision step)": w["plant_and_controller_s"] / loop,
                                 "eye (render 642 receptors)": w["eye_s"] / loop, "emds (1920 detectors)": w["emd_s"] / loop,
                                 "matched filters and eq. 18": w["filters_s"] / loop,

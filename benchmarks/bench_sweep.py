@@ -49,7 +49,7 @@ BASELINE = r"""
 import sys, time
 from guf.experiments import config as C
 from guf.experiments import sweep as S
-from guf.experiments.configured import _design
+from guf.experiments.run import design_of as _design
 _design("guf")
 cfg = C.validate({"duration_ms": 15000.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 5000.0}})
 S.run_dataset(C.validate({"duration_ms": 50.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 5.0},
@@ -74,7 +74,7 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         # warm numba's cache and the stroke-averaged fit so neither run pays for compilation
-        subprocess.run([sys.executable, "-c", "from guf.experiments.configured import _design; _design('guf')"],
+        subprocess.run([sys.executable, "-c", "from guf.experiments.run import design_of; design_of('guf')"],
                        check=True)
         rec = {"benchmark": "sweep", "simulated_ms_per_run": 15000.0, "machine_two_processes": machine_scaling()}
         for n in (24, 48):

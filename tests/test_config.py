@@ -10,41 +10,47 @@ import pytest
 import xarray as xr
 
 from guf.experiments import config as C
-from guf.experiments import configured as R
+from guf.experiments import run as R
 
 SHORT = {"duration_ms": 60.0, "sensors": {"kind": "ideal"}, "analysis": {"settle_ms": 30.0},
          "reference": {"step_at_ms": 0.0}}
 
 
 def test_defaults_are_the_papers_experiment():
-    """The default config is `guf run paper`'s experiment field for field (experiments/paper.py)."""
-    from guf.experiments.paper import PAPER_EXPERIMENT as P
+    """The default config is the preset 'paper': the paper's experiment (§V) with the numbers REFERENCE.md
+    gives: the step 0 -> 0.25 m/s at 1000 ms, 5000 ms in all, vision at 200 Hz in the corridor, controller
+    at 1 ms, held in the x-z plane; examples/paper.toml is it, field for field."""
+    from pathlib import Path
+
+    from guf.experiments.presets import preset
 
     c = C.ExperimentConfig()
-    assert (c.reference.speed_m_s, c.reference.step_at_ms, c.duration_ms, c.reference.smoothing_ms) == \
-        (P.speed_m_s, P.step_at_ms, P.duration_ms, P.smoothing_ms)
-    assert (c.controller.control_dt_ms, c.controller.preset, not c.plant.six_dof) == (P.control_dt_ms, P.preset, True)
-    assert c.plant.initial_velocity_m_s == P.initial_error_m_s and c.plant.start_height_mm == P.height_mm
-    assert (c.sensors.kind, 1000.0 / c.sensors.vision_rate_hz, c.sensors.forward_lowpass_ms) == \
-        (P.sensors, P.vision_dt_ms, P.forward_lowpass_ms)
-    assert c.scene.name == "corridor" and c.eye.map == "icosphere" and c.eye.acceptance_deg == 7.53
+    assert preset("paper") == c
+    assert (c.reference.speed_m_s, c.reference.step_at_ms, c.duration_ms) == (0.25, 1000.0, 5000.0)
+    assert (c.controller.control_dt_ms, c.controller.preset, c.plant.six_dof) == (1.0, "guf", False)
+    assert (c.sensors.kind, c.sensors.vision_rate_hz, c.scene.name, c.eye.map) == ("vision", 200.0, "corridor",
+                                                                                   "icosphere")
+    assert C.load(Path(__file__).parents[1] / "examples" / "paper.toml") == c
+    step = preset("step")
+    assert step.sensors.kind == "ideal" and step.model_copy(update={"sensors": c.sensors, "name": c.name}) == c
 
 
-def test_default_config_flies_exactly_the_paper_run():
-    """The first 1200 ms (hover and the start of the step) of the default config, vision and all, equal the
-    paper experiment's full-model run bit for bit."""
-    from dataclasses import replace
+def test_run_paper_is_run_of_its_config(tmp_path):
+    """`guf run paper` is exactly `guf run` of the preset's TOML: the same results.nc (values, units and
+    attributes), vision and all (shortened to 1200 ms)."""
+    from guf.cli import main
 
-    from guf.experiments.paper import PAPER_EXPERIMENT
-    from guf.experiments.step import run
-
-    cfg = C.validate({"duration_ms": 1200.0, "analysis": {"settle_ms": 1100.0}})
-    mine = R.run(cfg)
-    theirs = run(replace(PAPER_EXPERIMENT, duration_ms=1200.0), progress=False)["full"]
-    assert mine.status == "ok"
-    assert np.array_equal(mine.dataset["x_dot"].values, theirs.state[:, 0])
-    assert np.array_equal(mine.dataset["x_dot_estimate"].values, theirs.estimate[:, 0])
-    assert np.array_equal(mine.dataset["phi"].values, theirs.command[:, 0])
+    opts = ["--duration-ms", "1200", "--settle-ms", "1100", "--no-progress"]
+    with pytest.raises(SystemExit) as e:
+        main(["run", "paper", *opts[:-1], "--out", str(tmp_path / "a"), "--no-progress"])
+    assert e.value.code == 0
+    with pytest.raises(SystemExit) as e:
+        main(["run", str(tmp_path / "a" / "config.toml"), "--out", str(tmp_path / "b"), "--no-progress"])
+    assert e.value.code == 0
+    with xr.open_dataset(tmp_path / "a" / "results.nc") as a, xr.open_dataset(tmp_path / "b" / "results.nc") as b:
+        assert a.identical(b) and a.attrs == b.attrs
+        assert a.attrs["sensors"] == "vision" and a.attrs["Conventions"] == "CF-1.10"
+        assert a["f"].attrs["units"] == "Hz" and 200.0 < float(a["f"][0]) < 240.0  # Hz at the edge
 
 
 @pytest.mark.parametrize("toml, match", [
@@ -93,7 +99,10 @@ def test_result_file_is_self_describing(tmp_path):
     assert C.loads(ds.attrs["config_toml"]) == cfg == C.validate(json.loads(ds.attrs["config_json"]))
     assert C.load(tmp_path / "config.toml") == cfg
     for v in list(ds.data_vars) + ["time"]:
-        assert ds[v].attrs.get("units"), v
+        assert ds[v].attrs.get("units") and ds[v].attrs.get("long_name"), v
+    assert ds.attrs["Conventions"] == "CF-1.10"
+    assert ds["f"].attrs["units"] == "Hz" and ds["f_feedforward"].attrs["units"] == "Hz"
+    assert {"x_dot_linear_model", "x_dot_averaged_model", "theta_averaged_model"} <= set(ds.data_vars)
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == "ok"
 
 
@@ -122,7 +131,7 @@ def test_disturbances_reach_the_plant_and_lateral_air_needs_six_dof():
     cfg = C.validate(GUSTY)
     wind = R.wind_of(cfg)
     assert wind.turbulence.seed == 7 and wind.gusts[0].amplitude_m_s == (-0.1, 0.0, 0.0)
-    plant = R.build(C.validate({**GUSTY, "sensors": {"kind": "ideal"}}))[1]
+    plant = R.build(C.validate({**GUSTY, "sensors": {"kind": "ideal"}})).loop.plant
     t = np.linspace(0.0, 100.0, 11)
     assert np.array_equal(plant.air.velocity(t), wind.velocity(t))
     with pytest.raises(C.ConfigError, match=r"disturbances\.gusts\.0\.direction\.1.*six_dof"):
@@ -130,7 +139,7 @@ def test_disturbances_reach_the_plant_and_lateral_air_needs_six_dof():
                                                          "direction": [0.0, 1.0, 0.0]}]}})
     six = C.validate({**GUSTY, "plant": {"six_dof": True},
                       "disturbances": {"turbulence": {"intensity_m_s": [0.0, 0.02, 0.0], "correlation_time_ms": 30.0}}})
-    assert R.build(six)[1].air.turbulence is not None
+    assert R.build(six).loop.plant.air.turbulence is not None
 
 
 def test_interrupted_write_keeps_the_old_file_and_leaves_no_partial(tmp_path, monkeypatch):
@@ -150,7 +159,8 @@ def test_interrupted_write_keeps_the_old_file_and_leaves_no_partial(tmp_path, mo
     with pytest.raises(KeyboardInterrupt):
         atomic_write_netcdf(tmp_path / "results.nc", out.dataset)
     assert (tmp_path / "results.nc").read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.toml", "results.nc", "run.png", "summary.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["comparison.png", "config.toml", "fig8.png", "fig9.png",
+                                                          "report.md", "results.nc", "summary.json"]
 
 
 def test_cli_runs_a_config_and_refuses_a_bad_one(tmp_path):

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from guf.design.averaged import LongitudinalModel
-from guf.closedloop import StepReference, run_averaged, run_full, run_linear, step_summary
+from guf.loop.api import run_averaged, run_full, run_linear
+from guf.loop.metrics import step_summary
+from guf.loop.reference import StepReference
 from guf.design.controller import (analysis, design_from_model, discretise, max_phase_margin_gain, paper_preset,
                         upper_phase_margin)
 from guf.plant.flyplant import FlyPlant, initial_state
@@ -180,15 +182,16 @@ def test_cli_design_and_run_step(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert {"pitch_loop", "speed_loop", "altitude_loop", "closed_loop_poles", "design"} <= set(d)
     with pytest.raises(SystemExit) as e:
-        main(["run", "step", "--sensors", "ideal", "--duration-ms", "1500", "--step-at-ms", "300",
+        main(["run", "step", "--sensors", "ideal", "--duration-ms", "1500", "--step-at-ms", "300", "--settle-ms", "1000",
               "--out", str(tmp_path), "--no-progress"])
     assert e.value.code == 0
     for f in ("results.nc", "fig8.png", "fig9.png", "comparison.png", "summary.json"):
         assert (tmp_path / f).stat().st_size > 1000
     s = json.loads((tmp_path / "summary.json").read_text())
-    for k in ("rise_time_ms", "settling_time_ms", "steady_state_error_m_s", "max_abs_z_dot_m_s", "theta_range_deg",
-              "f_range_hz", "phi_range_deg"):
-        assert k in s["full_model"]
+    for model in ("full_model", "linear_model", "averaged_model"):
+        for k in ("rise_time_ms", "settling_time_ms", "steady_state_error_m_s", "max_abs_z_dot_m_s",
+                  "theta_range_deg", "f_range_hz", "phi_range_deg"):
+            assert k in s["step"][model]
     ds = xr.open_dataset(tmp_path / "results.nc")
     assert ds["x_dot"].attrs["units"] == "m/s" and "design" in ds.attrs
     ds.close()
@@ -204,24 +207,47 @@ def test_cli_run_paper_with_vision(tmp_path):
     from guf.cli import main
 
     with pytest.raises(SystemExit) as e:
-        main(["run", "paper", "--duration-ms", "2000", "--out", str(tmp_path), "--no-progress"])
+        main(["run", "paper", "--duration-ms", "2000", "--settle-ms", "1500", "--out", str(tmp_path),
+              "--no-progress"])
     assert e.value.code == 0
     for f in ("results.nc", "fig8.png", "fig9.png", "summary.json", "report.md"):
         assert (tmp_path / f).stat().st_size > 500
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["sensors"] == "vision" and s["full_model"]["max_abs_z_dot_m_s"] < 0.05
-    assert "| visual estimate after 3000 ms |" in (tmp_path / "report.md").read_text()
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "results.nc") as ds:
+        assert ds.attrs["sensors"] == "vision"
+    assert s["max_abs_z_dot_m_s"] < 0.05 and s["status"] == "ok"
+    assert "| visual estimate after 1500 ms |" in (tmp_path / "report.md").read_text()
 
 
 def test_compiled_loop_equals_the_readable_loop(guf):
-    """guf.loopkernel.control_periods is the same loop as closedloop.run_full, step for step."""
-    from guf.closedloop import run_full_compiled
+    """The compiled loop and the readable loop are the same loop, on every option: both discretisations and
+    presets, the haltere delay, a piecewise reference, 6 DOF, rk2, another control step, and the two comparison
+    models (1e-11; they call the same compiled block steps, so they agree bit for bit)."""
+    from guf.loop.reference import PiecewiseReference
 
     phi0, f0, th0 = guf.feedforward(0.0)
-    ref = StepReference(0.25, 50.0, 0.0, 300.0)
-    mk = lambda: initial_state(position_mm=(0, 0, 60.0), pitch=th0, velocity_m_s=(0.02, 0, 0.01))  # noqa: E731
-    plant = FlyPlant(longitudinal=True)
-    a = run_full(guf, plant, ref, 150.0, state=mk())
-    b = run_full_compiled(guf, plant, ref, 150.0, state=mk())
-    for name in ("state", "estimate", "command", "x_des", "position"):
-        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-11)
+    mk = lambda v=(0.02, 0, 0.01): initial_state(position_mm=(0, 0, 60.0), pitch=th0, velocity_m_s=v)  # noqa: E731
+    cases = [
+        dict(plant=FlyPlant(longitudinal=True)),
+        dict(plant=FlyPlant(longitudinal=True), rate_delay=4, method="zoh"),
+        dict(plant=FlyPlant(longitudinal=False), v=(0.02, 0.01, 0.01)),
+        dict(plant=FlyPlant(longitudinal=True, method="rk2"), Ts=2.0, ref=PiecewiseReference((0, 60, 120), (0, .2, .1))),
+        dict(plant=FlyPlant(longitudinal=True), design=paper_preset(), method="foh"),
+    ]
+    for c in cases:
+        ref = c.get("ref", StepReference(0.25, 50.0, 0.0, 300.0))
+        d = c.get("design", guf)
+        kw = dict(Ts=c.get("Ts", 1.0), method=c.get("method", "tustin"), rate_delay=c.get("rate_delay", 0))
+        a = run_full(d, c["plant"], ref, 150.0, state=mk(c.get("v", (0.02, 0, 0.01))), compiled=False, **kw)
+        b = run_full(d, c["plant"], ref, 150.0, state=mk(c.get("v", (0.02, 0, 0.01))), compiled=True, **kw)
+        assert a.t.size == b.t.size == round(150.0 / kw["Ts"]) and a.status == b.status == "ok"
+        for name in ("t", "state", "estimate", "command", "x_des", "position", "saturated"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-11)
+    lm = LongitudinalModel()
+    for run in (lambda **k: run_linear(guf, StepReference(0.25, 50.0, 0.0, 300.0), 400.0, **k),
+                lambda **k: run_averaged(guf, lm, StepReference(0.25, 50.0, 0.0, 300.0), 400.0, **k)):
+        a, b = run(compiled=False, rate_delay=3), run(compiled=True, rate_delay=3)
+        for name in ("t", "state", "estimate", "command", "x_des"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-11)

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from guf.closedloop import IdealSensors, StepReference, beat_average, run_full, run_full_compiled
+from guf.loop.api import run_full, run_full_compiled
+from guf.loop.metrics import beat_average
+from guf.loop.reference import StepReference
 from guf.plant.disturbances import GUST_SHAPES, Gust, Turbulence, Wind, wind_at
 from guf.errors import GufError
 from guf.plant.kinematics import WingCommand
@@ -30,9 +32,9 @@ FULL = Wind(steady_m_s=(0.05, -0.02, 0.01),
 
 @pytest.fixture(scope="module")
 def design():
-    from guf.experiments.step import get_design
+    from guf.experiments.run import design_of
 
-    return get_design("guf")[0]
+    return design_of("guf")
 
 
 # ----------------------------------------------------------------------------------------------- the wind itself
@@ -189,11 +191,11 @@ def test_plant_wind_w_is_the_steady_part():
     """wind_W and Wind(steady_m_s=...) are the same plant; wind_W combines with a Wind's gusts."""
     a = FlyPlant(longitudinal=True, wind_W=(0.1, 0.0, -0.02))
     b = FlyPlant(longitudinal=True, wind=Wind(steady_m_s=(0.1, 0.0, -0.02)))
-    np.testing.assert_array_equal(a._wind, b._wind)
+    np.testing.assert_array_equal(a.wind_packed, b.wind_packed)
     g = Gust(1.0, 2.0, (0.1, 0, 0))
     c = FlyPlant(wind_W=(0.1, 0.0, -0.02), wind=Wind(gusts=(g,)))
     assert c.air == Wind((0.1, 0.0, -0.02), (g,))
-    assert FlyPlant()._wind.tolist() == [0.0] * 5
+    assert FlyPlant().wind_packed.tolist() == [0.0] * 5
 
 
 def test_galilean_invariance_of_the_flapping_plant():
@@ -239,7 +241,7 @@ def test_time_varying_wind_is_read_at_every_stage():
         t, ph, dt = 0.0, 0.0, p.dt(CMD.frequency)
         for _ in range(10 * spb):
             held_wind = Wind(steady_m_s=tuple(gust.velocity(t))).packed()
-            t, ph, _, _ = advance(st.y, t, ph, c, 1, dt, METHODS["rk4"], p._prm, held_wind, True,
+            t, ph, _, _ = advance(st.y, t, ph, c, 1, dt, METHODS["rk4"], p.params, held_wind, True,
                                   np.empty((0, REC_SIZE)))
         return st.y.copy()
 
@@ -293,7 +295,7 @@ def test_ideal_sensors_measure_ground_speed_in_a_steady_wind(design):
     2000-3000 ms: within 1e-3, measured 2.2e-4), so the airspeed is 0.30 m/s; by Galilean invariance the
     fly then trims as it does in still air at 0.30 m/s: mean pitch and wing command over 2000-3000 ms
     within 1e-3 (measured 1.2e-4 rad pitch, 7e-5 rad mean stroke, 5e-5 kHz frequency).
-    The sensor receives only (t, body state y) - run_full's call, checked with a recording sensor."""
+    A Python velocity sensor receives only (t, body state y), checked with a recording sensor."""
     V, wx, f0 = 0.25, -0.05, design.feedforward(0.25)[1]
     r = _flight(design, Wind(steady_m_s=(wx, 0.0, 0.0)), 3000.0)
     np.testing.assert_array_equal(r.estimate[:, 0], r.state[:, 0])
@@ -305,13 +307,22 @@ def test_ideal_sensors_measure_ground_speed_in_a_steady_wind(design):
     assert abs(np.mean(r.state[late, 2]) - np.mean(still.state[calm_late, 2])) < 1e-3
     np.testing.assert_allclose(r.command[late, :2].mean(0), still.command[calm_late, :2].mean(0), rtol=0, atol=1e-3)
 
-    class Recording(IdealSensors):
+    class Recording:
+        """A velocity sensor block written in Python: true velocities, and a record of its inputs."""
+
+        params = None
+        name = "recording"
+
         def __init__(self):
             self.seen = []
 
-        def measure(self, t, y):
+        def initial_state(self):
+            return None
+
+        def update(self, params, state, inputs):
+            t, y = inputs
             self.seen.append((t, y.copy()))
-            return super().measure(t, y)
+            return state, (y[7], y[9], False, True)
 
     rec = Recording()
     th = design.feedforward(V)[2]
@@ -323,7 +334,7 @@ def test_ideal_sensors_measure_ground_speed_in_a_steady_wind(design):
 
 
 def test_compiled_loop_equals_the_readable_loop_under_gusts_and_turbulence(design):
-    """guf.loopkernel.control_periods = closedloop.run_full step for step with steady wind, two gusts
+    """The compiled loop = the readable loop step for step with steady wind, two gusts
     (1-cosine and square) and turbulence, longitudinal and 6 DOF (measured 1e-13; the disturbance
     moves the state by 0.1 m/s and 0.14 rad)."""
     th0 = design.feedforward(0.0)[2]
@@ -336,7 +347,7 @@ def test_compiled_loop_equals_the_readable_loop_under_gusts_and_turbulence(desig
                                     Gust(90.0, 10.0, (0.05, 0.0, 0.0), "square")),
                  Turbulence((0.03, lateral, 0.02), 20.0, seed=3))
         plant = FlyPlant(longitudinal=lon, wind=w)
-        a = run_full(design, plant, ref, 150.0, state=mk())
+        a = run_full(design, plant, ref, 150.0, state=mk(), compiled=False)
         b = run_full_compiled(design, plant, ref, 150.0, state=mk())
         calm = run_full_compiled(design, FlyPlant(longitudinal=lon), ref, 150.0, state=mk())
         for name in ("state", "estimate", "command", "x_des", "position"):

@@ -37,9 +37,9 @@ def _spec(text: str, **kw) -> S.SweepSpec:
 @pytest.fixture(scope="module")
 def warm():
     """The stroke-averaged fit in this session's cache before workers start (they share the cache)."""
-    from guf.experiments.configured import _design
+    from guf.experiments.run import design_of
 
-    _design("guf")
+    design_of("guf")
 
 
 def _files(out: Path) -> list[str]:

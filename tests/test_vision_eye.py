@@ -82,7 +82,7 @@ def test_head_level_and_follow():
 
 def test_closed_loop_level_head_equals_eye_rotation():
     """The vision loop's quaternion shortcut for the level head is eye_rotation(R_WB, 'level') bit for bit."""
-    from guf.closedloop import VisionSensors
+    from guf.loop.sensors import VisionSensor
     from guf.conventions import quat_to_matrix
 
     rng = np.random.default_rng(1)
@@ -91,4 +91,4 @@ def test_closed_loop_level_head_equals_eye_rotation():
         q /= np.linalg.norm(q)
         y = np.zeros(13)
         y[3:7] = q
-        assert np.array_equal(VisionSensors._level(y), eye_rotation(quat_to_matrix(q), "level"))
+        assert np.array_equal(VisionSensor.level_rotation(y), eye_rotation(quat_to_matrix(q), "level"))

@@ -218,25 +218,36 @@ def run_group():
     paper's), or a named experiment."""
 
 
+def _run_and_write(cfg, out, progress):
+    """Run a config, write its folder and print its one-line outcome (the one door of every experiment)."""
+    from guf.experiments import run as runner
+
+    out = out or Path("results") / cfg.name
+    res = runner.run(cfg, progress=progress)
+    runner.write(res, out)
+    s = res.summary
+    a = s.get("after_settle", {})
+    step = s.get("step", {}).get("full_model", {})
+    rise = step.get("rise_time_ms")
+    click.echo(f"{cfg.name}: {res.message}; after {cfg.analysis.settle_ms:g} ms tracking rms "
+               f"{s['tracking_rms_m_s']:.4f} m/s (mean true error {a.get('true_error_mean_m_s', float('nan')):+.4f}, "
+               f"estimate error {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s)"
+               + (f", rise {rise:.0f} ms" if rise else "") + f", max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; "
+               f"wrote {out}/")
+    if res.status != "ok":
+        sys.exit(1)
+
+
 @run_group.command("config", hidden=True)
 @click.argument("config_file", type=click.Path(path_type=Path, dir_okay=False))
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Output folder (default: results/<config name>).")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 def run_config_cmd(config_file, out, progress):
-    """Run the experiment a TOML config describes; writes results.nc, summary.json, config.toml, run.png."""
+    """Run the experiment a TOML config describes: results.nc, summary.json, config.toml, report.md, figures."""
     from guf.experiments.config import load
-    from guf.experiments import configured
 
-    cfg = load(config_file)
-    out = out or Path("results") / cfg.name
-    res = configured.run(cfg, progress=progress)
-    configured.write(res, out)
-    s = res.summary
-    click.echo(f"{cfg.name}: {res.message}; after {cfg.analysis.settle_ms:g} ms tracking rms "
-               f"{s['tracking_rms_m_s']:.4f} m/s (mean {s['tracking_mean_m_s']:+.4f}); wrote {out}/")
-    if res.status != "ok":
-        sys.exit(1)
+    _run_and_write(load(config_file), out, progress)
 
 
 @app.group("config")
@@ -245,11 +256,13 @@ def config_group():
 
 
 @config_group.command("default")
-def config_default():
-    """Print the default config (the paper's experiment) as TOML."""
-    from guf.experiments.config import ExperimentConfig
+@click.option("--preset", type=click.Choice(["paper", "step"]), default="paper", show_default=True,
+              help="The experiment preset to print.")
+def config_default(preset):
+    """Print the default config (the paper's experiment) or another preset as TOML."""
+    from guf.experiments.presets import preset as make
 
-    click.echo(ExperimentConfig().to_toml(), nl=False)
+    click.echo(make(preset).to_toml(), nl=False)
 
 
 @config_group.command("check")
@@ -292,70 +305,65 @@ def sweep_cmd(sweep_file, out, workers, scheduler, shared_fs, progress):
         sys.exit(1)
 
 
-@run_group.command("step")
-@click.option("--sensors", type=click.Choice(["ideal"]), default="ideal", show_default=True,
-              help="ideal: true velocities and pitch rate (vision comes with the eye).")
-@click.option("--speed-m-s", type=float, default=0.25, show_default=True, help="Set point after the step (m/s).")
-@click.option("--step-at-ms", type=float, default=1000.0, show_default=True)
-@click.option("--duration-ms", type=float, default=5000.0, show_default=True)
-@click.option("--smoothing-ms", type=float, default=300.0, show_default=True,
-              help="First-order shaping of the step (0 = the bare step; docs/controller.md says why).")
-@click.option("--control-dt-ms", type=float, default=1.0, show_default=True, help="Controller step (ms).")
-@click.option("--six-dof", is_flag=True, help="Leave out-of-plane motion free (default: held in the x-z plane).")
-@click.option("--preset", type=click.Choice(["guf", "paper"]), default="guf", show_default=True,
-              help="Controller: designed on guf's model, or the paper's printed gains and fits.")
-@click.option("--out", type=click.Path(path_type=Path), required=True)
-@click.option("--progress/--no-progress", default=True, show_default=True)
-def run_step(sensors, speed_m_s, step_at_ms, duration_ms, smoothing_ms, control_dt_ms, six_dof, preset, out,
-             progress):
-    """The paper's step in forward speed on the linear, stroke-averaged and full models."""
-    from guf.experiments.step import StepExperiment, run, write
+def _preset_options(f):
+    """The options `guf run paper` and `guf run step` share: edge-unit overrides of the preset's config."""
+    opts = [
+        click.option("--speed-m-s", type=float, default=None, help="Set point after the step (m/s)."),
+        click.option("--step-at-ms", type=float, default=None, help="Time of the step (ms)."),
+        click.option("--duration-ms", type=float, default=None, help="Simulated time (ms)."),
+        click.option("--smoothing-ms", type=float, default=None,
+                     help="First-order shaping of the step (0 = the bare step; docs/controller.md says why)."),
+        click.option("--control-dt-ms", type=float, default=None, help="Controller step (ms)."),
+        click.option("--six-dof", is_flag=True, default=None, help="Leave out-of-plane motion free."),
+        click.option("--preset", "design", type=click.Choice(["guf", "paper"]), default=None,
+                     help="Controller: designed on guf's model, or the paper's printed gains and fits."),
+        click.option("--vision-hz", type=float, default=None, help="Vision update rate (Hz)."),
+        click.option("--forward-lowpass-ms", type=float, default=None,
+                     help="First-order lag on the visual forward-speed estimate (0 = none)."),
+        click.option("--settle-ms", type=float, default=None,
+                     help="Tracking errors are measured after this time (ms; default 3000)."),
+        click.option("--progress/--no-progress", default=True, show_default=True),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
 
-    for name, v, lo, hi in (("duration_ms", duration_ms, 1.0, 600000.0), ("control_dt_ms", control_dt_ms, 0.05, 20.0),
-                            ("smoothing_ms", smoothing_ms, 0.0, 10000.0), ("step_at_ms", step_at_ms, 0.0, duration_ms)):
-        if not (lo <= v <= hi):
-            raise GufError(f"{name}={v:g} is outside [{lo:g}, {hi:g}]")
-    exp = StepExperiment(speed_m_s=speed_m_s, step_at_ms=step_at_ms, duration_ms=duration_ms,
-                         smoothing_ms=smoothing_ms, control_dt_ms=control_dt_ms, six_dof=six_dof, preset=preset)
-    res = run(exp, progress=progress)
-    write(res, exp, out)
-    s = res["summary"]["full_model"]
-    click.echo(f"full model: {res['summary']['full_model_status']}; steady-state error {s['steady_state_error_m_s']:+.4f} m/s, "
-               f"rise {'-' if s['rise_time_ms'] is None else format(s['rise_time_ms'], '.0f')} ms, max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; wrote {out}/")
-    if res["full"].status != "ok":
-        sys.exit(1)
+
+def _preset_config(name, sensors, kw):
+    from guf.experiments.presets import preset
+
+    fields = {"speed_m_s": "reference.speed_m_s", "step_at_ms": "reference.step_at_ms", "duration_ms": "duration_ms",
+              "smoothing_ms": "reference.smoothing_ms", "control_dt_ms": "controller.control_dt_ms",
+              "six_dof": "plant.six_dof", "design": "controller.preset", "forward_lowpass_ms": "sensors.forward_lowpass_ms",
+              "settle_ms": "analysis.settle_ms"}
+    over = {fields[k]: v for k, v in kw.items() if k in fields and v is not None}
+    if kw.get("vision_hz") is not None:
+        over["sensors.vision_rate_hz"] = kw["vision_hz"]
+    if sensors is not None:
+        over["sensors.kind"] = sensors
+    return preset(name, **over)
+
+
+@run_group.command("step")
+@click.option("--sensors", type=click.Choice(["ideal", "vision"]), default=None,
+              help="Velocity sensors (default: ideal, the true velocities).")
+@_preset_options
+@click.option("--out", type=click.Path(path_type=Path), default=Path("results/step"), show_default=True)
+def run_step(sensors, out, progress, **kw):
+    """The preset 'step': the paper's step in forward speed with ideal sensors, on the full flapping model and
+    the stroke-averaged and linear models (guf config default --preset step prints its config)."""
+    _run_and_write(_preset_config("step", sensors, kw), out, progress)
 
 
 @run_group.command("paper")
+@click.option("--sensors", type=click.Choice(["vision", "ideal"]), default=None,
+              help="Velocity sensors (default: vision, the fly's eye in the corridor).")
+@_preset_options
 @click.option("--out", type=click.Path(path_type=Path), default=Path("results/paper"), show_default=True)
-@click.option("--speed-m-s", type=float, default=0.25, show_default=True, help="Set point after the step (m/s), 0.1-0.4.")
-@click.option("--duration-ms", type=float, default=5000.0, show_default=True)
-@click.option("--six-dof", is_flag=True, help="Leave out-of-plane motion free (default: held in the x-z plane).")
-@click.option("--sensors", type=click.Choice(["vision", "ideal"]), default="vision", show_default=True)
-@click.option("--vision-hz", type=float, default=200.0, show_default=True, help="Vision update rate (>= 200 Hz).")
-@click.option("--forward-lowpass-ms", type=float, default=200.0, show_default=True,
-              help="First-order lag on the visual forward-speed estimate (0 = none).")
-@click.option("--progress/--no-progress", default=True, show_default=True)
-def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, forward_lowpass_ms, progress):
-    """The paper's closed-loop experiment: vision-guided step in forward speed (Figs. 8-9) and report.md."""
-    from guf.experiments.paper import experiment, run_paper
-
-    if not (0.0 < speed_m_s <= 0.4):
-        raise GufError(f"speed_m_s={speed_m_s:g} is outside the vision experiment's range (0, 0.4]")
-    if not (200.0 <= vision_hz <= 2000.0):
-        raise GufError(f"vision_hz={vision_hz:g} is outside [200, 2000]")
-    if not (1000.0 < duration_ms <= 600000.0):
-        raise GufError(f"duration_ms={duration_ms:g} must exceed the 1000 ms of hover before the step")
-    if not (0.0 <= forward_lowpass_ms <= 2000.0):
-        raise GufError(f"forward_lowpass_ms={forward_lowpass_ms:g} is outside [0, 2000]")
-    exp = experiment(speed_m_s=speed_m_s, duration_ms=duration_ms, six_dof=six_dof, sensors=sensors,
-                     vision_dt_ms=1000.0 / vision_hz, forward_lowpass_ms=forward_lowpass_ms)
-    res = run_paper(out, exp, progress=progress)
-    a = res["summary"].get("after_3000_ms", {})
-    click.echo(f"{res['summary']['full_model_status']}; after 3000 ms: estimate error {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s, "
-               f"true {a.get('true_error_mean_m_s', float('nan')):+.4f} m/s; wrote {out}/ (report.md)")
-    if res["full"].status != "ok":
-        sys.exit(1)
+def run_paper_cmd(sensors, out, progress, **kw):
+    """The preset 'paper': the paper's vision-guided step in forward speed (Figs. 8-9) with report.md; exactly
+    `guf run` of `guf config default`."""
+    _run_and_write(_preset_config("paper", sensors, kw), out, progress)
 
 
 @app.command("design")
@@ -366,9 +374,9 @@ def run_paper_cmd(out, speed_m_s, duration_ms, six_dof, sensors, vision_hz, forw
 def design_cmd(preset, control_dt_ms, as_json):
     """The nested controller: design and margins of every loop (paper section III.C)."""
     from guf.design.controller import analysis
-    from guf.experiments.step import get_design
+    from guf.experiments.run import design_of
 
-    d, _ = get_design(preset)
+    d = design_of(preset)
     a = analysis(d, dt=control_dt_ms)
     if as_json:
         click.echo(json.dumps(a, indent=2, default=float))

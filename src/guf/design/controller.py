@@ -343,13 +343,50 @@ def paper_preset() -> ControllerDesign:
                             name="paper")
 
 
-def discretise(design: ControllerDesign, dt: float, method: str = "tustin"):
-    """The controller as a discrete-time state space at step dt (ms): the one place it is discretised."""
+def discretise(system, dt: float, method: str = "tustin"):
+    """A continuous-time controller as a discrete-time state space at step dt (ms): the one place any
+    controller is discretised. ``system``: a :class:`ControllerDesign` (its :meth:`~ControllerDesign.controller_ss`)
+    or a python-control StateSpace / TransferFunction (time in ms). ``method``: python-control's
+    ``sample_system`` methods (tustin, zoh, foh, backward_diff, euler)."""
     import control as ct
 
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"controller step dt must be a positive number of ms, got {dt!r}")
-    return ct.sample_system(design.controller_ss(), dt, method=method)
+    sys = system.controller_ss() if isinstance(system, ControllerDesign) else system
+    if isinstance(sys, ct.TransferFunction):
+        sys = tf_matrix_to_ss(sys.num, sys.den) if (sys.ninputs, sys.noutputs) != (1, 1) else ct.ss(sys)
+    if not isinstance(sys, ct.StateSpace) or not sys.isctime():
+        raise ValueError(f"discretise takes a continuous-time StateSpace or TransferFunction, got {sys!r}")
+    return ct.sample_system(sys, dt, method=method)
+
+
+def tf_matrix_to_ss(num, den):
+    """A state-space realisation of the transfer-function matrix num[i][j] / den[i][j] (outputs i, inputs j;
+    coefficients highest power first): each entry realised on its own and the realisations stacked (not
+    minimal; python-control converts MIMO transfer functions only with Slycot)."""
+    import control as ct
+
+    rows, cols = len(num), len(num[0])
+    As, Bs, Cs = [], [], []
+    D = np.zeros((rows, cols))
+    for i in range(rows):
+        for j in range(cols):
+            s = ct.ss(ct.tf(np.atleast_1d(np.asarray(num[i][j], float)), np.atleast_1d(np.asarray(den[i][j], float))))
+            n = s.nstates
+            D[i, j] = float(np.asarray(s.D).reshape(()))
+            if n:
+                As.append(np.asarray(s.A))
+                b = np.zeros((n, cols))
+                b[:, j] = np.asarray(s.B).reshape(n)
+                c = np.zeros((rows, n))
+                c[i] = np.asarray(s.C).reshape(n)
+                Bs.append(b)
+                Cs.append(c)
+    if not As:
+        return ct.ss(np.zeros((0, 0)), np.zeros((0, cols)), np.zeros((rows, 0)), D)
+    from scipy.linalg import block_diag
+
+    return ct.ss(block_diag(*As), np.vstack(Bs), np.hstack(Cs), D)
 
 
 def analysis(design: ControllerDesign, dt: float | None = None) -> dict:
@@ -398,7 +435,7 @@ def step_metrics(t, y, t0: float, final: float) -> dict:
     y = np.asarray(y)
     sel = (t >= t0) & np.isfinite(y)
     t, y = t[sel] - t0, y[sel]
-    if final == 0:
+    if final == 0 or y.size == 0:
         return {"rise_time_ms": None, "settling_time_ms": None, "overshoot_percent": None}
     yn = y / final
     try:

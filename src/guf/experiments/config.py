@@ -136,10 +136,96 @@ class SensorsConfig(_Section):
     emd_tau_ms: Finite = Field(35.0, gt=1.0, le=500.0)
 
 
+def _deep_tuple(v):
+    """TOML arrays (nested) as tuples, integers as floats (matrix and polynomial fields)."""
+    if isinstance(v, (list, tuple)):
+        return tuple(_deep_tuple(x) for x in v)
+    return _float(v)
+
+
+Matrix = tuple[tuple[Finite, ...], ...]
+
+
+class GainsConfig(_Section):
+    """Custom gains of the nested controller (guf.design.controller.ControllerDesign), each replacing the
+    preset's: C_theta = K (s + zero) / (s + pole), C_x = ki / s, delta_f = -kz z_dot (mm, ms, rad, kHz)."""
+
+    K: Finite | None = Field(None, gt=0.0, le=1e3, description="pitch-loop lead gain")
+    zero: Finite | None = Field(None, gt=0.0, le=10.0, description="lead zero (rad/ms)")
+    pole: Finite | None = Field(None, gt=0.0, le=100.0, description="lead roll-off pole (rad/ms)")
+    ki: Finite | None = Field(None, ge=0.0, le=10.0, description="speed-loop integral gain")
+    kz: Finite | None = Field(None, ge=0.0, le=100.0, description="altitude-rate gain (kHz per m/s)")
+
+
 class ControllerConfig(_Section):
+    """The controller: the paper's nested loops (``kind = "nested"``: a preset's design, optionally with
+    custom ``gains``), or a user's continuous-time linear controller from the error signals
+    w = (x_des - x_hat, theta*(x_des) - theta_hat, z_dot_hat) to the feedback (phi_fb, f_fb) in paper units
+    (mm, ms, rad, kHz): ``kind = "state_space"`` with matrices A (n x n), B (n x 3), C (2 x n), D (2 x 3), or
+    ``kind = "transfer_function"`` with ``num`` and ``den``, 2 x 3 polynomials (highest power first, s in
+    1/ms). Either way the preset's feedforward (paper eqs. 15-16) is added, and the controller is discretised
+    at ``control_dt_ms`` by ``discretisation`` (guf.design.controller.discretise)."""
+
     preset: Literal["guf", "paper"] = Field("guf", description="designed on guf's model, or the paper's gains")
+    kind: Literal["nested", "state_space", "transfer_function"] = "nested"
+    gains: GainsConfig | None = None
+    A: Matrix | None = None
+    B: Matrix | None = None
+    C: Matrix | None = None
+    D: Matrix | None = None
+    num: tuple[Matrix, ...] | None = None
+    den: tuple[Matrix, ...] | None = None
     control_dt_ms: Finite = Field(1.0, ge=0.05, le=20.0)
     discretisation: Literal["tustin", "zoh", "foh", "backward_diff", "euler"] = "tustin"
+    haltere_delay_steps: int = Field(0, ge=0, le=1000, description="delay of the haltere's pitch-rate signal, "
+                                     "in control periods (delay-margin experiments)")
+
+    @field_validator("A", "B", "C", "D", "num", "den", mode="before")
+    @classmethod
+    def _matrices(cls, v):
+        return _deep_tuple(v)
+
+    @model_validator(mode="after")
+    def _linear(self):
+        ss = (self.A, self.B, self.C, self.D)
+        tf = (self.num, self.den)
+        if self.kind != "nested" and self.gains is not None:
+            raise ValueError("gains are for kind = 'nested'")
+        if self.kind != "state_space" and any(m is not None for m in ss):
+            raise ValueError("A, B, C, D are for kind = 'state_space'")
+        if self.kind != "transfer_function" and any(m is not None for m in tf):
+            raise ValueError("num and den are for kind = 'transfer_function'")
+        if self.kind == "state_space":
+            if any(m is None for m in ss):
+                raise ValueError("kind = 'state_space' needs A, B, C and D")
+            n = len(self.A)
+            want = {"A": (n, n), "B": (n, 3), "C": (2, n), "D": (2, 3)}
+            for name, m in zip("ABCD", ss):
+                cols = {len(r) for r in m}
+                got = (len(m), cols.pop() if len(cols) == 1 else (-1 if cols else want[name][1]))
+                if got != want[name]:
+                    raise ValueError(f"{name} must be {want[name][0]} x {want[name][1]} (n = {n} states; inputs "
+                                     "e_x, e_theta0, z_dot; outputs phi_fb, f_fb)")
+        if self.kind == "transfer_function":
+            if any(m is None for m in tf):
+                raise ValueError("kind = 'transfer_function' needs num and den")
+            for name, m in zip(("num", "den"), tf):
+                if len(m) != 2 or any(len(r) != 3 for r in m) or any(len(p) == 0 for r in m for p in r):
+                    raise ValueError(f"{name} must be 2 x 3 polynomials (outputs phi_fb, f_fb; inputs e_x, "
+                                     "e_theta0, z_dot)")
+            for i in range(2):
+                for j in range(3):
+                    d = list(self.den[i][j])
+                    while d and d[0] == 0.0:
+                        d.pop(0)
+                    if not d:
+                        raise ValueError(f"den[{i}][{j}] is zero")
+                    nm = list(self.num[i][j])
+                    while len(nm) > 1 and nm[0] == 0.0:
+                        nm.pop(0)
+                    if len(nm) > len(d):
+                        raise ValueError(f"num[{i}][{j}] / den[{i}][{j}] is improper (more zeros than poles)")
+        return self
 
 
 class ReferenceConfig(_Section):
@@ -176,7 +262,7 @@ class ReferenceConfig(_Section):
 
     def build(self):
         """The set point as a function of time (ms -> m/s), as the closed loop takes it."""
-        from guf.closedloop import PiecewiseReference, StepReference
+        from guf.loop.reference import PiecewiseReference, StepReference
 
         if self.kind == "piecewise":
             return PiecewiseReference(self.times_ms, self.speeds_m_s)
@@ -235,6 +321,8 @@ class DisturbancesConfig(_Section):
 
 class AnalysisConfig(_Section):
     settle_ms: Finite = Field(3000.0, ge=0.0, description="tracking errors are measured after this time")
+    compare_models: bool = Field(True, description="fly the same controller on the stroke-averaged and the "
+                                 "linearised design models too (the paper's Fig. 8 comparison)")
 
 
 class ExperimentConfig(_Section):

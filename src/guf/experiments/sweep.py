@@ -238,11 +238,11 @@ def run_dataset(config_json: str) -> xr.Dataset:
 
     A config the model refuses (e.g. a set point beyond the visual estimate's range) gives a
     'failed' dataset naming the reason: it is deterministic, so retrying would not help."""
-    from guf.experiments import configured
+    from guf.experiments import run as runner
 
     cfg = validate(json.loads(config_json), "run")
     try:
-        out = configured.run(cfg)
+        out = runner.run(cfg)
     except GufError as e:
         return failed_dataset(cfg, f"{type(e).__name__}: {e}")
     return out.dataset.load()
@@ -458,7 +458,7 @@ def _coord_values(vals: list):
 def combine(p: Plan, out: Path) -> xr.Dataset:
     """One dataset of the whole sweep: swept fields as coordinates, per-run figures and status, and the
     time series when every run shares one time axis."""
-    from guf.experiments.configured import SUMMARY_UNITS
+    from guf.experiments.run import SUMMARY_UNITS
 
     shape = p.shape or (len(p.runs),)
     dims = p.dims or ["run"]

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -90,11 +91,9 @@ def _workspace(n_strips):
 def _geometry(t, phase, cmd, prm, longitudinal, G):
     """Everything at an instant that does not depend on the body state: the wing motion and the
     factored mass matrix. RK4's two mid-step stages share it, and a step's end is the next start."""
-    (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
-     body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
     R, w, dw, ang, cgs, J, A, L3 = G
-    wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang)
-    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A, cgs, J)
+    wing_poses(prm.coef, phase, t, prm.ramp_tau, cmd, prm.tilt0, R, w, dw, ang)
+    mass_matrix(prm.m_b, prm.I_b, prm.m_w, prm.I_w, prm.cg_w, prm.hinge, R, A, cgs, J)
     factor_mass_matrix(A, longitudinal, L3)
 
 
@@ -105,8 +104,6 @@ def _deriv(y, G, prm, wind_W, longitudinal, dy, rec, wk):
 
     Fills rec[REC_F:] with forces and angles if rec.size > 0.
     """
-    (m_b, I_b, m_w, I_w, cg_w, hinge, coef, tilt0, tau, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac,
-     body_on, eP, eN, S, L, CN, CP, cm_a, cm_b, g) = prm
     R, w, dw, ang, cgs, J, A, L3 = G
     R_WB, v_B, Fw, Mw, Fb, Mb, F, M, b, a, dom, qd, wbuf = wk
     quat_to_matrix_nb(y[3:7], R_WB)
@@ -115,17 +112,18 @@ def _deriv(y, G, prm, wind_W, longitudinal, dy, rec, wk):
         v_B[i] = (R_WB[0, i] * (y[7] - wind_W[0]) + R_WB[1, i] * (y[8] - wind_W[1])
                   + R_WB[2, i] * (y[9] - wind_W[2]))
     om = y[10:13]
-    wing_wrench_ws(R, w, dw, hinge, v_B, om, r, c, dr, rho, coef_id, c_rot, added_mass, axis_frac, Fw, Mw, wbuf)
+    wing_wrench_ws(R, w, dw, prm.hinge, v_B, om, prm.r, prm.c, prm.dr, prm.rho, prm.coef_id, prm.c_rot,
+                   prm.added_mass, prm.axis_frac, Fw, Mw, wbuf)
     for k in range(3):
         Fb[k] = 0.0
         Mb[k] = 0.0
-    if body_on:
-        body_wrench(v_B, eP, eN, rho, S, L, CN, CP, cm_a, cm_b, Fb, Mb)
-    gravity_wrench(R_WB, m_b, m_w, cgs, g, F, M)
+    if prm.body_on:
+        body_wrench(v_B, prm.eP, prm.eN, prm.rho, prm.S, prm.L, prm.CN, prm.CP, prm.cm_a, prm.cm_b, Fb, Mb)
+    gravity_wrench(R_WB, prm.m_b, prm.m_w, cgs, prm.g, F, M)
     for k in range(3):
         F[k] += Fw[0, k] + Fw[1, k] + Fb[k]
         M[k] += Mw[0, k] + Mw[1, k] + Mb[k]
-    rhs(I_b, m_w, hinge, cgs, J, w, dw, om, F, M, b)
+    rhs(prm.I_b, prm.m_w, prm.hinge, cgs, J, w, dw, om, F, M, b)
     solve_factored(A, L3, b, longitudinal, a, dom)
     quat_derivative(y[3:7], om, qd)
     for k in range(3):
@@ -180,7 +178,7 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
     k4 = np.empty(n)
     yt = np.empty(n)
     empty = np.empty(0)
-    wk = _workspace(prm[9].shape[0])
+    wk = _workspace(prm.r.shape[0])
     G0 = _geometry_ws()
     Gm = _geometry_ws()
     G1 = _geometry_ws()
@@ -261,14 +259,48 @@ def advance(y, t, phase, cmd, n_steps, dt, method, prm, wind_W, longitudinal, re
     return t, phase, n_steps, 0
 
 
-def plant_params(model: FlyModel, gravity: bool = True, aerodynamics: bool = True) -> tuple:
-    """The parameter tuple :func:`advance` takes, from a FlyModel."""
+class PlantParams(NamedTuple):
+    """Everything the compiled plant (:func:`advance`) reads, by name (mg, mm, ms, rad; arrays in the body
+    frame B). A numba-compatible named tuple: build it with :func:`plant_params`, change a field with
+    ``_replace`` (``ramp_tau=0.0`` turns fmech's start-up ramp off)."""
+
+    m_b: float  #: body mass (mg)
+    I_b: np.ndarray  #: body inertia about its CG, B (3, 3), mg mm^2
+    m_w: float  #: one wing's mass (mg)
+    I_w: np.ndarray  #: wing inertia about its CG, wing frame (3, 3)
+    cg_w: np.ndarray  #: wing CG in the wing frame (2, 3), mm
+    hinge: np.ndarray  #: wing hinges in B (2, 3), mm
+    coef: np.ndarray  #: baseline wingbeat Fourier coefficients (guf.plant.kinematics)
+    tilt0: float  #: stroke-plane tilt (rad)
+    ramp_tau: float  #: start-up ramp time constant (ms); 0 = no ramp
+    r: np.ndarray  #: strip radii (n_strips,), mm
+    c: np.ndarray  #: strip chords (n_strips,), mm
+    dr: np.ndarray  #: strip widths (n_strips,), mm
+    rho: float  #: air density (mg/mm^3); 0 = no aerodynamics
+    coef_id: int  #: force-coefficient set (guf.plant.aero)
+    c_rot: float  #: rotational-lift coefficient; 0 = none
+    added_mass: bool  #: include the added-mass force
+    axis_frac: float  #: rotation axis position as a fraction of the chord
+    body_on: bool  #: body drag and pitching moment on
+    eP: np.ndarray  #: body aerodynamics: parallel axis (3,)
+    eN: np.ndarray  #: body aerodynamics: normal axis (3,)
+    S: float  #: body reference area (mm^2)
+    L: float  #: body reference length (mm)
+    CN: float  #: body normal-force coefficient
+    CP: float  #: body parallel-force coefficient
+    cm_a: np.ndarray  #: body pitching-moment fit, first coefficients
+    cm_b: np.ndarray  #: body pitching-moment fit, second coefficients
+    g: float  #: gravity (mm/ms^2); 0 = none
+
+
+def plant_params(model: FlyModel, gravity: bool = True, aerodynamics: bool = True) -> PlantParams:
+    """The :class:`PlantParams` :func:`advance` takes, from a FlyModel."""
     ms = MassArrays.of(model.morphology)
     a = model.arrays
     kin = model.kinematics
     c_rot = a.c_rot if aerodynamics else 0.0
     rho = a.rho if aerodynamics else 0.0
-    return (ms.m_b, ms.I_b, ms.m_w, ms.I_w, ms.cg_w, ms.hinge, model.coefficients, float(kin.stroke_plane_tilt),
+    return PlantParams(ms.m_b, ms.I_b, ms.m_w, ms.I_w, ms.cg_w, ms.hinge, model.coefficients, float(kin.stroke_plane_tilt),
             float(kin.ramp_tau), a.r, a.c, a.dr, float(rho), int(a.coef_id), float(c_rot), bool(a.added_mass),
             float(a.axis_frac), bool(a.body_on and aerodynamics), a.eP, a.eN, float(a.S), float(a.L), float(a.CN),
             float(a.CP), a.cm_a, a.cm_b, float(G_MM_MS2 if gravity else 0.0))
@@ -347,15 +379,15 @@ class FlyPlant:
             raise GufError(f"unknown integration method {self.method!r}; choose one of {sorted(METHODS)}")
         if not (isinstance(self.steps_per_beat, (int, np.integer)) and 4 <= self.steps_per_beat <= 100000):
             raise GufError(f"steps_per_beat must be an integer in [4, 100000], got {self.steps_per_beat!r}")
-        prm = list(plant_params(self.model, self.gravity, self.aerodynamics))
-        if not self.ramp:
-            prm[8] = 0.0
-        self._prm = tuple(prm)
+        prm = plant_params(self.model, self.gravity, self.aerodynamics)
+        #: the compiled plant's parameters (:class:`PlantParams`)
+        self.params = prm if self.ramp else prm._replace(ramp_tau=0.0)
         self.air = _combined_wind(self.wind_W, self.wind)
         if self.longitudinal and self.air.lateral():
             raise GufError(f"a longitudinal plant (held in the x-z plane) needs a wind without a y component; "
                            f"FlyPlant.wind has {self.air.lateral()}")
-        self._wind = self.air.packed()
+        #: the air's motion packed for the compiled plant (guf.plant.disturbances.Wind.packed)
+        self.wind_packed = self.air.packed()
 
     def check_state(self, state: PlantState) -> None:
         y = state.y
@@ -380,7 +412,7 @@ class FlyPlant:
         rec = np.empty((n_steps if record else 0, REC_SIZE))
         h = self.dt(command.frequency) if dt is None else float(dt)
         t, ph, done, status = advance(state.y, state.t, state.phase, cmd, int(n_steps), h,
-                                      METHODS[self.method], self._prm, self._wind, self.longitudinal, rec)
+                                      METHODS[self.method], self.params, self.wind_packed, self.longitudinal, rec)
         state.t, state.phase = t, ph
         return (rec[:done] if record else None), int(status)
 
@@ -397,12 +429,12 @@ def evaluate_row(y, t, phase, cmd, prm, wind_W, longitudinal, row):
     _geometry(t, phase, cmd, prm, longitudinal, G)
     w = np.empty(3)
     wind_at(wind_W, t, w)
-    _deriv(y, G, prm, w, longitudinal, dy, row, _workspace(prm[9].shape[0]))
+    _deriv(y, G, prm, w, longitudinal, dy, row, _workspace(prm.r.shape[0]))
 
 
 def record_row(plant: FlyPlant, state: PlantState, command) -> np.ndarray:
     row = np.empty(REC_SIZE)
-    evaluate_row(state.y, state.t, state.phase, command.as_array(), plant._prm, plant._wind, plant.longitudinal, row)
+    evaluate_row(state.y, state.t, state.phase, command.as_array(), plant.params, plant.wind_packed, plant.longitudinal, row)
     return row
 
 

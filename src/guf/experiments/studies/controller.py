@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from guf.design.averaged import LongitudinalModel
-from guf.closedloop import StepReference, measure_delay_margin, run_averaged, run_full, step_summary
+from guf.loop.api import run_averaged, run_full
+from guf.loop.metrics import measure_delay_margin, step_summary
+from guf.loop.reference import StepReference
 from guf.design.controller import analysis, design_from_model, paper_preset
 from guf.experiments.studies import parse_out
 from guf.io import atomic_write_json, atomic_write_text

@@ -1,0 +1,379 @@
+"""One closed-loop run from an :class:`~guf.experiments.config.ExperimentConfig`: one builder, one runner,
+one results schema, one writer.
+
+The full flapping model is flown by the config's controller on its own sensors, in its scene, under its
+disturbances; with ``analysis.compare_models`` the same controller also flies the stroke-averaged and the
+linearised design models (the paper's comparison). Every experiment is a config: ``guf run paper`` and
+``guf run step`` are :mod:`guf.experiments.presets` of it, run by the same :func:`run` and written by the same
+:func:`write`.
+
+``run(cfg)`` returns a :class:`RunOutput` whose ``dataset`` is self-describing (CF conventions: ``units`` and
+``long_name`` on every variable, SI-at-the-edge units: m/s, rad, Hz, mm, ms; the config as TOML and JSON,
+the guf version and the status in the attributes) and whose ``summary`` holds the tracking figures. The same
+config and seed give bit-identical data (no clock or host enters it). A run that diverges is a result (status
+``diverged``, data up to the divergence), not an exception; bad input raises a GufError naming it.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from guf._version import __version__
+from guf.errors import EnvelopeError, GufError
+from guf.experiments.config import ExperimentConfig
+
+#: the flat tracking figures of a run (the variables a sweep collects): units and meaning
+SUMMARY_META = {
+    "tracking_rms_m_s": ("m/s", "rms of true minus set-point forward speed after analysis.settle_ms"),
+    "tracking_max_m_s": ("m/s", "largest |true - set point| forward speed after analysis.settle_ms"),
+    "tracking_mean_m_s": ("m/s", "mean true minus set-point forward speed after analysis.settle_ms"),
+    "estimate_rms_m_s": ("m/s", "rms of estimated minus set-point forward speed after analysis.settle_ms"),
+    "max_abs_z_dot_m_s": ("m/s", "largest |vertical speed| over the run"),
+    "theta_min_deg": ("deg", "lowest body pitch over the run"),
+    "theta_max_deg": ("deg", "highest body pitch over the run"),
+    "f_min_hz": ("Hz", "lowest wingbeat frequency command"),
+    "f_max_hz": ("Hz", "highest wingbeat frequency command"),
+    "phi_min_deg": ("deg", "lowest mean stroke angle command"),
+    "phi_max_deg": ("deg", "highest mean stroke angle command"),
+    "command_saturated_fraction": ("1", "fraction of control periods with the command clipped"),
+    "vision_saturated_fraction": ("1", "fraction of control periods with a saturated visual estimate"),
+    "t_end_ms": ("ms", "simulated time"),
+    "diverged": ("1", "1 if the run stopped early (diverged), else 0"),
+}
+SUMMARY_UNITS = {k: u for k, (u, _) in SUMMARY_META.items()}
+
+
+@dataclass
+class RunOutput:
+    """A run's results: the full model's LoopResult, the comparison models' (by name), the dataset and
+    summary, the status ("ok" | "diverged") and message, and the wall times (s)."""
+
+    config: ExperimentConfig
+    result: object
+    models: dict
+    dataset: object
+    summary: dict
+    status: str
+    message: str
+    wall_time_s: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------- builder
+@functools.lru_cache(maxsize=4)
+def design_of(preset: str):
+    """The controller design of a preset ('guf': designed on guf's model; 'paper': the paper's printed
+    gains), designed once and kept in $GUF_CACHE_DIR (a sweep's every worker would otherwise spend seconds
+    redesigning it). Keyed by the stroke-averaged fit's key and the source of the modules the design is
+    computed by, so any change to either designs afresh."""
+    import hashlib
+    import inspect
+    import os
+    import pickle
+
+    from guf.design import averaged, controller, linear
+    from guf.design.averaged import LongitudinalModel
+    from guf.design.controller import design_from_model, paper_preset
+    from guf.io import cache_dir
+
+    if preset not in ("guf", "paper"):
+        raise GufError(f"unknown controller preset {preset!r}; choose guf or paper")
+    lm = LongitudinalModel()
+    h = hashlib.sha256(f"{preset}|{lm.fit.key}|{__version__}".encode())
+    for mod in (averaged, controller, linear):
+        h.update(inspect.getsource(mod).encode())
+    path = cache_dir() / f"design_{preset}_{h.hexdigest()[:16]}.pkl"
+    if path.exists():
+        try:
+            with open(path, "rb") as fh:
+                return pickle.load(fh)
+        except Exception:  # noqa: BLE001 - an unreadable or stale entry: design again and replace it
+            pass
+    d = paper_preset() if preset == "paper" else design_from_model(lm)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(d, fh)
+    os.replace(tmp, path)
+    return d
+
+
+def design_for(cfg: ExperimentConfig):
+    """The config's design: its preset's, with the custom gains if any."""
+    from dataclasses import replace
+
+    d = design_of(cfg.controller.preset)
+    g = cfg.controller.gains
+    if g is None:
+        return d
+    kw = {k: v for k, v in (("K", g.K), ("z", g.zero), ("p", g.pole), ("ki", g.ki), ("kz", g.kz)) if v is not None}
+    return replace(d, name=f"{d.name} with custom gains", **kw)
+
+
+def controller_for(cfg: ExperimentConfig, design):
+    """The config's controller block (guf.loop.controller.LinearController), discretised at its step."""
+    from guf.loop.controller import LinearController
+
+    c = cfg.controller
+    if c.kind == "nested":
+        return LinearController.from_design(design, c.control_dt_ms, c.discretisation)
+    import control as ct
+
+    if c.kind == "state_space":
+        A = np.array(c.A, float).reshape(len(c.A), len(c.A))
+        n = A.shape[0]
+        sys = ct.ss(A, np.array(c.B, float).reshape(n, 3), np.array(c.C, float).reshape(2, n),
+                    np.array(c.D, float).reshape(2, 3))
+    else:
+        from guf.design.controller import tf_matrix_to_ss
+
+        sys = tf_matrix_to_ss(c.num, c.den)
+    return LinearController.from_system(sys, design, c.control_dt_ms, c.discretisation, name=c.kind)
+
+
+def wind_of(cfg: ExperimentConfig):
+    """The config's disturbances as a guf.plant.disturbances.Wind (None when the air is still)."""
+    d = cfg.disturbances
+    if not any(d.wind_m_s) and not d.gusts and d.turbulence is None:
+        return None
+    from guf.plant.disturbances import Gust, Turbulence, Wind
+
+    gusts = tuple(Gust(g.start_ms, g.duration_ms, tuple(g.peak_m_s * c for c in g.direction), g.shape)
+                  for g in d.gusts)
+    turb = None
+    if d.turbulence is not None:
+        t = d.turbulence
+        turb = Turbulence(tuple(t.intensity_m_s), t.correlation_time_ms, int(cfg.turbulence_seed()), t.n_modes)
+    return Wind(tuple(d.wind_m_s), gusts, turb)
+
+
+def make_vision_sensor(eye, scene, emd, set_point_m_s: float, dt_ms: float, head: str = "level",
+                       forward_lowpass_ms: float = 200.0, field: str = "reference.speed_m_s",
+                       render_method: str = "auto"):
+    """A guf.loop.sensors.VisionSensor for eye, scene and EMDs, with the calibration cached per (eye, scene,
+    EMDs) and eq. 18 refitted about the set point (the paper fits about its operating point). EnvelopeError
+    when the set point is beyond the visual estimate's monotonic range there (the EMDs would saturate)."""
+    from guf.loop.sensors import VisionSensor
+    from guf.vision import calibrate as cal
+    from guf.vision.filters import fit_response
+
+    mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd, render_method)
+    if set_point_m_s > fit_x.v_max:
+        raise EnvelopeError(f"{field}={set_point_m_s:g} is beyond the visual estimate's monotonic range in scene "
+                            f"{scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate "
+                            "could not tell faster from slower")
+    fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
+                         operating_point=max(set_point_m_s, 0.05))
+    return VisionSensor(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=dt_ms, head=head,
+                        forward_lowpass_ms=forward_lowpass_ms, render_method=render_method)
+
+
+def vision_sensor_for(cfg: ExperimentConfig):
+    """Eye, scene, EMDs and calibrated filters of the config."""
+    from guf.vision.emd import EMDParams
+
+    # "auto" renders from the tables while the head's attitude is the identity (the longitudinal plant);
+    # a 6-DOF run keeps one rule for the whole flight instead of switching when the heading moves
+    method = cfg.eye.render
+    if method == "auto" and cfg.plant.six_dof:
+        method = "rings"
+    return make_vision_sensor(cfg.eye.build(), cfg.scene.build(), EMDParams(tau=cfg.sensors.emd_tau_ms),
+                              cfg.reference.max_speed(), 1000.0 / cfg.sensors.vision_rate_hz, cfg.eye.head,
+                              cfg.sensors.forward_lowpass_ms, field="reference (highest set point)",
+                              render_method=method)
+
+
+@dataclass
+class Built:
+    """What a config builds: the design, the full-model loop and its start, the comparison loops."""
+
+    design: object
+    loop: object
+    state: object
+    models: dict
+
+
+def build(cfg: ExperimentConfig) -> Built:
+    """The blocks of a config: design, controller, reference, plant, sensors, and their start."""
+    from guf.loop.sensors import IdealSensors
+    from guf.loop.system import ComparisonModel, Loop
+    from guf.plant.aero import Aero
+    from guf.plant.flyplant import FlyPlant, initial_state
+    from guf.plant.model import FlyModel
+
+    design = design_for(cfg)
+    controller = controller_for(cfg, design)
+    ref = cfg.reference.build()
+    p = cfg.plant
+    model = FlyModel(aero=Aero(n_strips=p.strips, coefficients=p.coefficients))
+    plant = FlyPlant(model=model, longitudinal=not p.six_dof, steps_per_beat=p.steps_per_beat, method=p.method,
+                     wind=wind_of(cfg))
+    v0 = p.initial_velocity_m_s
+    if not p.six_dof:
+        v0 = (v0[0], 0.0, v0[2])
+    v0 = (v0[0] + ref(0.0), v0[1], v0[2])
+    th0 = design.feedforward(ref(0.0))[2]
+    st = initial_state(position_mm=(0.0, 0.0, p.start_height_mm), velocity_m_s=v0, pitch=th0,
+                       omega_B=(p.initial_roll_rate_rad_ms, 0.0, 0.0))
+    sensors = vision_sensor_for(cfg) if cfg.sensors.kind == "vision" else IdealSensors()
+    Ts, delay = cfg.controller.control_dt_ms, cfg.controller.haltere_delay_steps
+    loop = Loop(ref, controller, plant, sensors, Ts, delay)
+    models = {}
+    if cfg.analysis.compare_models:
+        from guf.design.averaged import LongitudinalModel
+
+        models = {"linear": Loop(ref, controller, ComparisonModel.linear(design.lin), IdealSensors(), Ts, delay),
+                  "averaged": Loop(ref, controller, ComparisonModel.averaged(LongitudinalModel()), IdealSensors(),
+                                   Ts, delay)}
+    return Built(design, loop, loop.initial_state(st), models)
+
+
+# ---------------------------------------------------------------------------------------------- runner
+def run(cfg: ExperimentConfig, progress: bool = False) -> RunOutput:
+    """Run a config: the full model (and the comparison models); see the module's docstring."""
+    from tqdm.auto import tqdm
+
+    from guf.loop.run import simulate
+
+    if not isinstance(cfg, ExperimentConfig):
+        raise GufError(f"run() takes an ExperimentConfig, got {type(cfg).__name__}")
+    c0 = time.perf_counter()
+    b = build(cfg)
+    c1 = time.perf_counter()
+    timing: dict = {}
+    with tqdm(total=cfg.duration_ms, unit="ms", desc=cfg.name, delay=1.0, disable=not progress,
+              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} ms simulated [{elapsed}<{remaining}]") as bar:
+        res = simulate(b.loop, cfg.duration_ms, b.state, progress=bar.update if progress else None, timing=timing)
+    c2 = time.perf_counter()
+    models = {name: simulate(loop, cfg.duration_ms) for name, loop in b.models.items()}
+    c3 = time.perf_counter()
+    timing = {"setup_s": c1 - c0, **timing, "comparison_models_s": c3 - c2}
+    status = "ok" if res.status == "ok" else "diverged"
+    summary = summarise(cfg, res, models, b.design)
+    ds = to_dataset(cfg, res, models, summary, status, b.loop.plant, b.design)
+    timing["total_s"] = time.perf_counter() - c0
+    return RunOutput(cfg, res, models, ds, summary, status, res.message, timing)
+
+
+def _after(res, x_ref: float, t0: float, period: float) -> dict:
+    """Errors after t0 against the final set point: raw and wingbeat-averaged (5 beats), estimate and truth."""
+    from guf.loop.metrics import beat_average
+
+    sel = res.t >= t0
+    if not sel.any():
+        return {"note": f"the run ends before {t0:g} ms"}
+    xa = beat_average(res.t, res.state[:, 0], period)
+    ea = beat_average(res.t, res.estimate[:, 0], period)
+    ok = sel & np.isfinite(xa)
+    big = lambda e: float(np.max(np.abs(e))) if e.size else float("nan")  # noqa: E731
+    return {
+        "estimate_error_max_raw_m_s": big(res.estimate[sel, 0] - x_ref),
+        "estimate_error_max_averaged_m_s": big(ea[ok] - x_ref),
+        "estimate_error_mean_m_s": float(np.mean(res.estimate[sel, 0]) - x_ref),
+        "true_error_max_raw_m_s": big(res.state[sel, 0] - x_ref),
+        "true_error_max_averaged_m_s": big(xa[ok] - x_ref),
+        "true_error_mean_m_s": float(np.mean(res.state[sel, 0]) - x_ref),
+        "averaging_note": "averaged = moving mean over 5 wingbeats (removes the wingbeat oscillation)",
+    }
+
+
+def summarise(cfg: ExperimentConfig, res, models: dict, design) -> dict:
+    """The run's figures: the flat tracking metrics (SUMMARY_META), the step figures of every model (for a
+    step reference) and the errors after analysis.settle_ms against the final set point."""
+    from guf.loop.metrics import step_summary
+
+    t = res.t
+    sel = t >= cfg.analysis.settle_ms
+    err = res.state[:, 0] - res.x_des
+    eerr = res.estimate[:, 0] - res.x_des
+    nan = float("nan")
+
+    def stat(f, x):
+        return float(f(x)) if x.size else nan
+
+    out = {
+        "tracking_rms_m_s": stat(lambda e: np.sqrt(np.mean(e * e)), err[sel]),
+        "tracking_max_m_s": stat(lambda e: np.max(np.abs(e)), err[sel]),
+        "tracking_mean_m_s": stat(np.mean, err[sel]),
+        "estimate_rms_m_s": stat(lambda e: np.sqrt(np.mean(e * e)), eerr[sel]),
+        "max_abs_z_dot_m_s": stat(lambda z: np.max(np.abs(z)), res.state[:, 1]),
+        "theta_min_deg": stat(np.min, np.degrees(res.state[:, 2])),
+        "theta_max_deg": stat(np.max, np.degrees(res.state[:, 2])),
+        "f_min_hz": stat(np.min, res.command[:, 1] * 1e3), "f_max_hz": stat(np.max, res.command[:, 1] * 1e3),
+        "phi_min_deg": stat(np.min, np.degrees(res.command[:, 0])),
+        "phi_max_deg": stat(np.max, np.degrees(res.command[:, 0])),
+        "command_saturated_fraction": stat(np.mean, res.saturated.astype(float)),
+        "vision_saturated_fraction": stat(np.mean, np.asarray(res.extra.get("vision_saturated", []), float)),
+        "t_end_ms": float(t.size * cfg.controller.control_dt_ms),
+        "diverged": int(res.status != "ok"),
+    }
+    period = 1.0 / design.feedforward(cfg.reference.build()(0.0))[1]
+    ref = cfg.reference.build()
+    x_final = float(ref(cfg.duration_ms))
+    out["after_settle"] = {"settle_ms": cfg.analysis.settle_ms, "set_point_m_s": x_final,
+                           **_after(res, x_final, cfg.analysis.settle_ms, period)}
+    if cfg.reference.kind == "step":
+        def steps(r):
+            return step_summary(r, ref, period) if r.t.size > 1 else {"note": f"the run stopped: {r.message}"}
+
+        out["step"] = {"full_model": steps(res), **{f"{name}_model": steps(r) for name, r in models.items()}}
+    out["models"] = {"full_model": res.message, **{f"{k}_model": r.message for k, r in models.items()}}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- dataset
+def to_dataset(cfg: ExperimentConfig, res, models: dict, summary: dict, status: str, plant, design):
+    """The run as one CF-style xarray Dataset (see the module's docstring)."""
+    import xarray as xr
+
+    ds = res.to_xarray()
+    t = ds["time"].values
+    wind = np.zeros((t.size, 3))
+    if getattr(plant, "air", None) is not None:
+        wind = np.asarray(plant.air.velocity(t), float).reshape(t.size, 3)
+    ds["wind"] = (("time", "axis"), wind, {"units": "m/s", "long_name": "air velocity at the fly, world frame"})
+    keep = ("x_dot", "z_dot", "theta", "theta_dot", "phi", "f")
+    for name, r in models.items():
+        md = r.to_xarray(suffix=f"_{name}_model")
+        for k in keep:
+            v = md[f"{k}_{name}_model"]
+            a = np.full(t.size, np.nan)
+            a[:min(v.size, t.size)] = v.values[:t.size]
+            ds[v.name] = ("time", a, dict(v.attrs))
+    for k, (u, long_name) in SUMMARY_META.items():
+        val = summary[k]
+        ds[k] = ((), np.float64(val) if k != "diverged" else np.int8(val), {"units": u, "long_name": long_name})
+    ds.attrs = {"Conventions": "CF-1.10", "title": f"guf closed-loop run {cfg.name!r}",
+                "source": f"guf {__version__} (Grand Unified Fly re-implementation; Epstein et al., ACC 2007)",
+                "guf_version": __version__, "config_toml": cfg.to_toml(), "config_json": cfg.to_json(),
+                "run_key": cfg.key(), "status": status, "message": res.message, "sensors": cfg.sensors.kind,
+                "summary": json.dumps(summary, default=float),
+                "design": json.dumps(design.to_dict(), default=float),
+                "comment": "units per variable in 'units' (m/s = mm/ms); world x forward, z up; pitch positive "
+                           "nose down (docs/model.md); time = start of each control period"}
+    return ds
+
+
+# ---------------------------------------------------------------------------------------------- writer
+def write(out: RunOutput, folder) -> Path:
+    """results.nc, summary.json, config.toml, report.md and the figures (fig8.png, fig9.png and, with the
+    comparison models, comparison.png) into folder, each written atomically."""
+    from guf.experiments.figures import draw_run
+    from guf.experiments.report import run_report
+    from guf.io import atomic_write_json, atomic_write_netcdf, atomic_write_text
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_netcdf(folder / "results.nc", out.dataset)
+    atomic_write_text(folder / "config.toml", out.config.to_toml())
+    atomic_write_json(folder / "summary.json", {"guf_version": __version__, "status": out.status,
+                                                "message": out.message, "run_key": out.config.key(),
+                                                **out.summary, "wall_time_s": out.wall_time_s})
+    figs = draw_run(out.dataset, folder)
+    atomic_write_text(folder / "report.md", run_report(out.config, out.summary, out.wall_time_s, figs))
+    return folder

@@ -1,0 +1,28 @@
+"""One row of the closed loop's log (the layout is guf.loop.signals.LOG), written by both loops."""
+
+from __future__ import annotations
+
+from numba import njit
+
+from guf.loop.signals import (L_F, L_FFF, L_PHI, L_PHIFF, L_PLANT, L_SAT, L_SENSAT, L_T, L_THETAFF, L_THETAHAT,
+                              L_XDES, L_XHAT, L_ZHAT)
+
+
+@njit(cache=True)
+def write_log_row(row, t, y, est, phi, f, ctrl_out, saturated, x_des, sensor_saturated):
+    """Fill ``row`` (LOG_SIZE,): time, plant state (y's entries; the rest of the block zero), the estimates
+    (x_hat, z_hat, theta_hat), the limited command, the controller's feedforward parts, flags, set point."""
+    row[L_T] = t
+    for i in range(13):
+        row[L_PLANT + i] = y[i] if i < y.shape[0] else 0.0
+    row[L_XHAT] = est[0]
+    row[L_ZHAT] = est[1]
+    row[L_THETAHAT] = est[2]
+    row[L_PHI] = phi
+    row[L_F] = f
+    row[L_PHIFF] = ctrl_out[2]
+    row[L_FFF] = ctrl_out[3]
+    row[L_SAT] = 1.0 if saturated else 0.0
+    row[L_XDES] = x_des
+    row[L_THETAFF] = ctrl_out[4]
+    row[L_SENSAT] = 1.0 if sensor_saturated else 0.0
