@@ -24,7 +24,6 @@ import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from guf.design.linear import Envelope, Linearisation, Trim, envelope, linearisation_at, null_direction
 
@@ -161,6 +160,8 @@ def _freq(L, w):
 
 def crossovers(L, w_lo=1e-6, w_hi=10.0, n=20000):
     """All gain crossovers (|L| = 1) and phase crossovers (angle L = -180 deg mod 360), refined by root finding."""
+    from scipy.optimize import brentq
+
     w = np.logspace(math.log10(w_lo), math.log10(w_hi), n)
     H = _freq(L, w)
     mag = np.log(np.abs(H))
@@ -279,6 +280,8 @@ def max_phase_margin_gain(H, z=0.01, p=0.2, k_range=(0.05, 20.0)) -> float:
         raise ValueError("no gain in the search range stabilises the pitch loop")
     lo = math.log(ks[max(i - 1, 0)])
     hi = math.log(ks[min(i + 1, len(ks) - 1)])
+    from scipy.optimize import minimize_scalar
+
     res = minimize_scalar(neg_pm, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7})
     return float(math.exp(res.x))
 
@@ -358,6 +361,37 @@ def discretise(system, dt: float, method: str = "tustin"):
     if not isinstance(sys, ct.StateSpace) or not sys.isctime():
         raise ValueError(f"discretise takes a continuous-time StateSpace or TransferFunction, got {sys!r}")
     return ct.sample_system(sys, dt, method=method)
+
+
+def discretised_matrices(design: ControllerDesign, dt: float, method: str = "tustin") -> tuple:
+    """(Ad, Bd, Cd, Dd) of :func:`discretise` for a design, kept in $GUF_CACHE_DIR: a run would otherwise import
+    python-control (2 s) only to discretise a controller it discretised before. Keyed by every number of the
+    design's feedback (K, z, p, ki, kz, d), the step, the method, python-control's version and the source of
+    this module; the cached matrices are the computed ones bit for bit (npz stores float64 exactly)."""
+    import hashlib
+    import inspect
+    import os
+    import sys
+    from importlib.metadata import version
+
+    from guf.io import cache_dir
+
+    blob = np.array([design.K, design.z, design.p, design.ki, design.kz, *np.asarray(design.d, float), float(dt)])
+    h = hashlib.sha256(blob.tobytes() + f"|{method}|{version('control')}|".encode()
+                       + inspect.getsource(sys.modules[__name__]).encode()).hexdigest()[:20]
+    path = cache_dir() / "controllers" / f"discrete_{h}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return tuple(np.array(z[k]) for k in ("A", "B", "C", "D"))
+    except Exception:  # noqa: BLE001 - missing, unreadable or damaged: compute it (and replace the file)
+        pass
+    sysd = discretise(design, dt, method)
+    mats = tuple(np.ascontiguousarray(np.asarray(getattr(sysd, k), dtype=float)) for k in "ABCD")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, A=mats[0], B=mats[1], C=mats[2], D=mats[3])
+    os.replace(tmp, path)
+    return mats
 
 
 def tf_matrix_to_ss(num, den):

@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from guf.design.averaged import INPUTS, STATES, LongitudinalModel
 from guf.errors import EnvelopeError, NoTrimError
@@ -66,6 +65,8 @@ def trim(lm: LongitudinalModel, speed: float, x0=None) -> Trim:
     lo = [-PITCH_BOUND, COMMAND_LIMITS["mean_stroke"][0], COMMAND_LIMITS["frequency"][0]]
     hi = [PITCH_BOUND, COMMAND_LIMITS["mean_stroke"][1], COMMAND_LIMITS["frequency"][1]]
     guess = np.clip(np.asarray(x0 if x0 is not None else [0.04 + 0.7 * speed, 0.0, 0.215], float), lo, hi)
+    from scipy.optimize import least_squares
+
     sol = least_squares(res, guess, bounds=(lo, hi), x_scale=[0.1, 0.1, 0.01], xtol=1e-15, ftol=1e-15, gtol=1e-15)
     r = res(sol.x)
     if np.max(np.abs(r)) > 1e-6:

@@ -144,10 +144,13 @@ class LinearController:
     @classmethod
     def from_design(cls, design, Ts: float, method: str = "tustin") -> "LinearController":
         """The nested controller of a ControllerDesign, discretised at Ts (ms) by ``method``."""
-        from guf.design.controller import discretise
+        from types import SimpleNamespace
 
-        return cls.from_discrete(discretise(design, Ts, method), (design.phi_fit, design.f_fit, design.theta_fit),
-                                 name=design.name)
+        from guf.design.controller import discretised_matrices
+
+        A, B, C, D = discretised_matrices(design, Ts, method)
+        return cls.from_discrete(SimpleNamespace(A=A, B=B, C=C, D=D),
+                                 (design.phi_fit, design.f_fit, design.theta_fit), name=design.name)
 
     @classmethod
     def from_system(cls, system, feedforward_design, Ts: float, method: str = "tustin",
