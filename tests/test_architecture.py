@@ -5,7 +5,7 @@
 * imports point only to the same or a lower layer:
   base < plant < design < vision < loop < experiments < cli < top (``guf/__init__.py``, ``guf/__main__.py``).
 
-Every violation is printed (``pytest -s`` or the assertion message), not only the first.
+Every violation is printed in the failure message, not only the first.
 """
 
 from __future__ import annotations
@@ -246,9 +246,7 @@ def check(root: Path, package: str = "guf", ignore: frozenset[str] = frozenset()
 
 
 def _report(kind: str, lines: list[str]) -> str:
-    text = f"{len(lines)} {kind} violation(s):\n  " + "\n  ".join(lines)
-    print(text)
-    return text
+    return f"{len(lines)} {kind} violation(s):\n  " + "\n  ".join(lines)
 
 
 @pytest.fixture(scope="module")

@@ -41,7 +41,7 @@ from guf.conventions import G_MM_MS2
 from guf.errors import EnvelopeError
 from guf.io import cache_dir
 from guf.plant.kinematics import COMMAND_LIMITS, WingCommand
-from guf.plant.model import FlyModel, _averaged
+from guf.plant.model import FlyModel, wingbeat_means
 
 STATES = ("x_dot", "z_dot", "theta", "theta_dot")
 INPUTS = ("phi", "f")
@@ -102,9 +102,9 @@ def _average_many(model: FlyModel, pts: np.ndarray, n_phase: int) -> np.ndarray:
         cmd[0] = p[2]
         cmd[1] = p[3]
         om = np.array([0.0, p[4] if p.size > 4 else 0.0, 0.0])
-        _averaged(model.coefficients, cmd, model.kinematics.stroke_plane_tilt, n_phase, a.hinge, model.cg_w,
-                  np.array([p[0], 0.0, p[1]]), om, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot, a.added_mass,
-                  a.axis_frac, F, M, cg)
+        wingbeat_means(model.coefficients, cmd, model.kinematics.stroke_plane_tilt, n_phase, a.hinge, model.cg_w,
+                       np.array([p[0], 0.0, p[1]]), om, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot, a.added_mass,
+                       a.axis_frac, F, M, cg)
         out[i] = (F[0, 0] + F[1, 0], F[0, 2] + F[1, 2], M[0, 1] + M[1, 1], cg[0, 0], cg[0, 2], cg[1, 0], cg[1, 2])
     return out
 

@@ -66,9 +66,19 @@ class FlyModel:
 # compiled wingbeat average at a fixed body state
 # ---------------------------------------------------------------------------
 @njit(cache=True)
-def _averaged(coef, cmd, tilt0, n_phase, hinge, cg_w, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
-              axis_frac, F_out, M_out, cg_out):
-    """Wingbeat means of the per-wing force, moment and CG; cg_w (2,3) each wing's CG in its own frame."""
+def wingbeat_means(coef, cmd, tilt0, n_phase, hinge, cg_w, v_B, om_B, r, c, dr, rho, coef_id, c_rot, added_mass,
+                   axis_frac, F_out, M_out, cg_out):
+    """Wingbeat means of each wing's aerodynamic force, moment and CG at a fixed body state (steady
+    flapping, no ramp): the mean over ``n_phase`` equally spaced wing phases.
+
+    coef (3,15), cmd (7,), tilt0 (rad): as :func:`guf.plant.kinematics.wing_poses`; hinge (2,3): hinges
+    relative to the body CG in B (mm); cg_w (2,3): each wing's CG from its hinge in its own frame (mm);
+    v_B (3,): body velocity relative to the air in B (mm/ms); om_B (3,): body angular velocity in B
+    (rad/ms); r ... axis_frac: the strip arrays of :class:`guf.plant.aero.AeroArrays` (as
+    :func:`guf.plant.aero.wing_wrench_ws` takes them). Outputs, index 0 left, 1 right:
+    F_out (2,3) mean force in B (mg*mm/ms^2 = mN); M_out (2,3) mean moment about the body CG in B
+    (mg*mm^2/ms^2 = uN*m); cg_out (2,3) mean wing CG relative to the body CG in B (mm).
+    """
     R = np.zeros((2, 3, 3))
     w = np.zeros((2, 3))
     dw = np.zeros((2, 3))
@@ -198,9 +208,9 @@ def averaged_wrench(model: FlyModel, command: WingCommand, v_W=(0.0, 0.0, 0.0), 
     F = np.zeros((2, 3))
     M = np.zeros((2, 3))
     cg = np.zeros((2, 3))
-    _averaged(model.coefficients, command.as_array(), model.kinematics.stroke_plane_tilt, int(n_phase), a.hinge,
-              model.cg_w, v_B, om_B, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot,
-              a.added_mass, a.axis_frac, F, M, cg)
+    wingbeat_means(model.coefficients, command.as_array(), model.kinematics.stroke_plane_tilt, int(n_phase), a.hinge,
+                   model.cg_w, v_B, om_B, a.r, a.c, a.dr, a.rho, a.coef_id, a.c_rot,
+                   a.added_mass, a.axis_frac, F, M, cg)
     Fb = np.zeros(3)
     Mb = np.zeros(3)
     if a.body_on:
