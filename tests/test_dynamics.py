@@ -9,6 +9,9 @@
 * free fall with still wings (1e-9 relative to the drop) and of the system CG
   while flapping.
 
+The RK4 integrator without aerodynamics (tests/integrators.py), the momentum and CG diagnostics and the
+NumPy reference (tests/dynamics_reference.py) live with the tests: the library does not use them.
+
 All random draws use fixed seeds.
 """
 
@@ -24,6 +27,9 @@ from guf.conventions import G_MM_MS2, MIRROR, quat_from_pitch, quat_to_matrix
 from guf.plant.dynamics import MassArrays
 from guf.plant.kinematics import Kinematics, WingCommand, wing_poses
 from guf.plant.morphology import Morphology, Wing
+
+import dynamics_reference as dref
+import integrators as integ
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -90,7 +96,7 @@ def ours(ma: MassArrays, R_WB, R, w, dw, omega_B, F_W, T_W, longitudinal=False, 
     M_B = Mg + R_WB.T @ T_W
     a = np.empty(3)
     dom = np.empty(3)
-    dyn.body_accelerations(ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, R, w, dw, omega_B, F_B, M_B,
+    integ.body_accelerations(ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, R, w, dw, omega_B, F_B, M_B,
                            longitudinal, a, dom)
     return a, dom, F_B, M_B
 
@@ -119,13 +125,13 @@ def test_kernel_matches_reference(longitudinal):
         args = (ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, R, w, dw, omega, F, M)
         a = np.empty(3)
         dom = np.empty(3)
-        dyn.body_accelerations(*args, longitudinal, a, dom)
-        a_ref, dom_ref = dyn.body_accelerations_reference(*args, longitudinal=longitudinal)
+        integ.body_accelerations(*args, longitudinal, a, dom)
+        a_ref, dom_ref = dref.body_accelerations_reference(*args, longitudinal=longitudinal)
         worst = max(worst, rel_err(a, a_ref), rel_err(dom, dom_ref))
         # the assembled mass matrix is symmetric positive definite
         A = np.empty((6, 6))
         b = np.empty(6)
-        dyn.mass_matrix_rhs(*args, A, b)
+        dref.mass_matrix_rhs(*args, A, b)
         assert np.allclose(A, A.T, rtol=0, atol=1e-15 * np.abs(A).max())
         assert np.linalg.eigvalsh(A).min() > 0
         if longitudinal:
@@ -331,7 +337,7 @@ def test_against_mujoco_free(which, wrench):
         worst = max(worst, e)
         assert e < 1e-8
         # the reference agrees too
-        a_r, d_r = dyn.body_accelerations_reference(ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, R, w, dw,
+        a_r, d_r = dref.body_accelerations_reference(ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, R, w, dw,
                                                     omega_B, F_B, M_B)
         assert rel_err(a_r, a_mj) < 1e-8 and rel_err(d_r, dom_mj) < 1e-8
     print(f"MuJoCo free ({which}, wrench={wrench}): worst relative difference {worst:.2e}")
@@ -379,7 +385,7 @@ def _flap_run(steps_per_beat, n_beats, y0, longitudinal=False, command=WingComma
     n = steps_per_beat * n_beats
     Y = np.empty((n + 1, dyn.STATE_SIZE))
     z3 = np.zeros(3)
-    dyn.rk4_integrate(y0, T0, f * T0, dt, n, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, kin.coefficients,
+    integ.rk4_integrate(y0, T0, f * T0, dt, n, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, kin.coefficients,
                       cmd, kin.stroke_plane_tilt, kin.ramp_tau, z3, z3, g, longitudinal, Y)
     R = np.empty((2, 3, 3))
     w = np.empty((2, 3))
@@ -394,8 +400,8 @@ def _flap_run(steps_per_beat, n_beats, y0, longitudinal=False, command=WingComma
     for j, k in enumerate(idx):
         t = T0 + k * dt
         wing_poses(kin.coefficients, f * t, t, kin.ramp_tau, cmd, kin.stroke_plane_tilt, R, w, dw, ang)
-        dyn.system_momentum(Y[k], R, w, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, P[j], H[j])
-        dyn.system_cg(Y[k], R, ma.m_b, ma.m_w, ma.cg_w, ma.hinge, CG[j])
+        dref.system_momentum(Y[k], R, w, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, P[j], H[j])
+        dref.system_cg(Y[k], R, ma.m_b, ma.m_w, ma.cg_w, ma.hinge, CG[j])
         # scales: momentum of the wings' motion relative to the body (from the kinematics alone)
         dyn.wing_cgs(R, ma.cg_w, ma.hinge, c)
         ps = hs = 0.0
@@ -503,7 +509,7 @@ def test_free_fall_still_wings():
     dt, n = 0.1, 1000  # 100 ms, a drop of 49 mm
     Y = np.empty((n + 1, dyn.STATE_SIZE))
     z3 = np.zeros(3)
-    dyn.rk4_integrate(y0, 0.0, 0.0, dt, n, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, np.zeros((3, 15)),
+    integ.rk4_integrate(y0, 0.0, 0.0, dt, n, ma.m_b, ma.I_b, ma.m_w, ma.I_w, ma.cg_w, ma.hinge, np.zeros((3, 15)),
                       cmd, kin.stroke_plane_tilt, kin.ramp_tau, z3, z3, G_MM_MS2, False, Y)
     t = dt * np.arange(n + 1)
     drop = 0.5 * G_MM_MS2 * t[-1] ** 2

@@ -8,7 +8,7 @@ import pytest
 import xarray as xr
 
 from guf.conventions import G_MM_MS2
-from guf.plant.dynamics import MassArrays, system_cg, system_momentum
+from guf.plant.dynamics import MassArrays
 from guf.errors import GufError
 from guf.plant.forces import hover_trim
 from guf.plant.kinematics import WingCommand, wing_poses
@@ -16,6 +16,8 @@ from guf.plant.model import FlyModel
 from guf.plant.flyplant import REC_PHASE, REC_T, REC_Y, FlyPlant, PlantState, initial_state
 from guf.plant.simulate import fly
 from guf.experiments.studies.hover import run as hover_study
+
+from dynamics_reference import system_cg, system_momentum
 
 MODEL = FlyModel()
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from guf.design.linear import Envelope, Linearisation, Trim, envelope, linearisation_at, null_direction
+from guf.design.linear import Envelope, Linearisation, Trim, envelope, linearisation_at
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from guf.plant.aero import COEFFICIENT_SETS, Aero
+from guf.plant.aero import COEFFICIENT_SETS
 from guf.conventions import rot_y
 from guf.plant.forces import force_report, hover_trim
 from guf.io import atomic_write_text

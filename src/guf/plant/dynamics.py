@@ -64,9 +64,9 @@ because y_B is fixed along y_W; domega_x = domega_z = 0).
 External force and moment are about the body CG, in B, and must include
 gravity on all three bodies (:func:`gravity_wrench`).
 
-State vector of the integrator: y = [p_W (3), q_WB (4), v_W (3), omega_B (3)]
-(body CG position and velocity in W, mm and mm/ms; scalar-first attitude
-quaternion representing R_WB; body angular velocity in B, rad/ms).
+State vector of the plant's integrator (:func:`guf.plant.flyplant.advance`):
+y = [p_W (3), q_WB (4), v_W (3), omega_B (3)] (body CG position and velocity in W, mm and
+mm/ms; scalar-first attitude quaternion representing R_WB; body angular velocity in B, rad/ms).
 """
 
 from __future__ import annotations
@@ -78,7 +78,6 @@ import numpy as np
 from numba import njit
 
 from guf.conventions import MIRROR
-from guf.plant.kinematics import wing_poses
 from guf.plant.morphology import Morphology
 
 #: length of the state vector y = [p_W, q_WB, v_W, omega_B]
@@ -128,38 +127,6 @@ class MassArrays:
 # ---------------------------------------------------------------------------
 # small compiled helpers
 # ---------------------------------------------------------------------------
-@njit(cache=True)
-def _cross(a, b, out):
-    x = a[1] * b[2] - a[2] * b[1]
-    y = a[2] * b[0] - a[0] * b[2]
-    z = a[0] * b[1] - a[1] * b[0]
-    out[0] = x
-    out[1] = y
-    out[2] = z
-
-
-@njit(cache=True)
-def _matvec(A, v, out):
-    x = A[0, 0] * v[0] + A[0, 1] * v[1] + A[0, 2] * v[2]
-    y = A[1, 0] * v[0] + A[1, 1] * v[1] + A[1, 2] * v[2]
-    z = A[2, 0] * v[0] + A[2, 1] * v[1] + A[2, 2] * v[2]
-    out[0] = x
-    out[1] = y
-    out[2] = z
-
-
-@njit(cache=True)
-def _rotate_inertia(R, I, J):
-    """J = R I R^T for 3x3 arrays."""
-    for i in range(3):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                for l in range(3):
-                    s += R[i, k] * I[k, l] * R[j, l]
-            J[i, j] = s
-
-
 @njit(cache=True)
 def quat_to_matrix_nb(q, R):
     """R_WB (3,3) from a scalar-first quaternion q (4,); q is normalised first."""
@@ -265,48 +232,21 @@ def cholesky_solve(L, b, n, x):
         x[i] = s / L[i, i]
 
 
-@njit(cache=True)
-def _cholesky_solve(A, b, n, x):
-    """Solve A x = b for the leading n x n SPD block of A (overwritten with its factor)."""
-    cholesky_factor(A, n)
-    cholesky_solve(A, b, n, x)
-
-
 # ---------------------------------------------------------------------------
 # equations of motion
 # ---------------------------------------------------------------------------
 @njit(cache=True)
-def mass_matrix_rhs(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A_out, b_out):
-    """The 6x6 system A x = b for x = (a, domega) (see the module docstring).
+def mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c_out, J_out):
+    """The 6x6 mass matrix A of x = (a, domega) (see the module docstring): it depends on the wing poses only.
 
     m_b: body mass (mg); I_b: (3,3) body inertia about its CG in B (mg*mm^2);
     m_w: one wing's mass (mg); I_w: (2,3,3) each wing's inertia about its CG in
     its own frame (mg*mm^2); cg_w: (2,3) each wing's CG from the hinge in its
     own frame (mm); hinge: (2,3) hinges rel. body CG in B (mm); R: (2,3,3)
-    R_BW; w, dw: (2,3) wing angular velocity relative to the body in B
-    (rad/ms) and its rate in B (rad/ms^2); omega_B: (3,) body angular velocity
-    in B (rad/ms); F_ext_B, M_ext_B: (3,) external force (mg*mm/ms^2) and
-    moment about the body CG (mg*mm^2/ms^2) in B, gravity included.
-    A_out: (6,6) mass matrix (mg, mg*mm, mg*mm^2 blocks); b_out: (6,) rhs.
-    """
-    c = np.empty((2, 3))
-    J = np.empty((2, 3, 3))
-    mass_matrix_rhs_ws(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A_out, b_out, c, J)
-
-
-@njit(cache=True)
-def mass_matrix_rhs_ws(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, A_out, b_out, c, J):
-    """:func:`mass_matrix_rhs` with caller-provided work arrays c (2,3) and J (2,3,3): no allocation."""
-    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c, J)
-    rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b_out)
-
-
-@njit(cache=True)
-def mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c_out, J_out):
-    """The 6x6 mass matrix A of x = (a, domega): it depends on the wing poses only.
-
-    Also returns the wing CGs c_out (2,3) relative to the body CG in B and the
-    wing inertias J_out (2,3,3) about their CGs in B, which :func:`rhs` needs.
+    R_BW (:class:`MassArrays` holds the mass arguments in this layout).
+    A_out: (6,6) mass matrix (mg, mg*mm, mg*mm^2 blocks). Also returns the
+    wing CGs c_out (2,3) relative to the body CG in B (mm) and the wing
+    inertias J_out (2,3,3) about their CGs in B (mg*mm^2), which :func:`rhs` needs.
     Blocks: A[0:3,0:3] = m 1; A[0:3,3:6] = -sum m_w [c_i]x; A[3:6,0:3] = sum m_w [c_i]x;
     A[3:6,3:6] = I_b + sum (J_i + m_w (|c_i|^2 1 - c_i c_i^T)).
     """
@@ -350,6 +290,11 @@ def mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A_out, c_out, J_out):
 @njit(cache=True)
 def rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b_out):
     """Right-hand side b (6,) of A x = b, from :func:`mass_matrix`'s c and J (scalar arithmetic).
+
+    I_b, m_w, hinge: as :func:`mass_matrix`; w, dw: (2,3) wing angular velocity relative to the body in
+    B (rad/ms) and its rate in B (rad/ms^2); omega_B: (3,) body angular velocity in B (rad/ms);
+    F_ext_B, M_ext_B: (3,) external force (mg*mm/ms^2) and moment about the body CG (mg*mm^2/ms^2)
+    in B, gravity included. b_out: (6,) force rows (mg*mm/ms^2), then moment rows (mg*mm^2/ms^2).
 
     b_lin = F_ext - sum m_w beta_i; b_ang = M_ext - omega x I_b omega
     - sum [m_w c_i x beta_i + J_i (dw_i + omega x w_i) + Om_i x J_i Om_i], with
@@ -416,7 +361,13 @@ def factor_mass_matrix(A, longitudinal, L3):
 
 @njit(cache=True)
 def solve_factored(L6, L3, b, longitudinal, a_out, domega_out):
-    """Accelerations from a factored mass matrix (:func:`factor_mass_matrix`) and a rhs b (6,)."""
+    """Accelerations from a factored mass matrix (:func:`factor_mass_matrix`) and a rhs b (6,) (:func:`rhs`).
+
+    longitudinal: the fly is held in the world x-z plane (attitude a pure pitch, v_B[1] = 0,
+    omega_B[0] = omega_B[2] = 0): only a_x, a_z, domega_y are solved for (from L3), the others are 0.
+    a_out: (3,) inertial acceleration of the body CG, in B (mm/ms^2); domega_out: (3,) body angular
+    acceleration in B (rad/ms^2).
+    """
     x0 = x1 = x2 = x3 = x4 = x5 = 0.0
     if longitudinal:
         # forward, back substitution on the 3x3 block (rows/cols 0, 2, 4)
@@ -434,273 +385,3 @@ def solve_factored(L6, L3, b, longitudinal, a_out, domega_out):
         for k in range(3):
             a_out[k] = xs[k]
             domega_out[k] = xs[3 + k]
-
-
-@njit(cache=True)
-def body_accelerations(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, longitudinal,
-                       a_out, domega_out):
-    """Body accelerations of the fly with prescribed wing motion.
-
-    Arguments as :func:`mass_matrix_rhs`; longitudinal: if True the fly is
-    held in the world x-z plane (attitude must be a pure pitch, v_B[1] = 0,
-    omega_B[0] = omega_B[2] = 0) and only a_x, a_z, domega_y are solved for.
-    a_out: (3,) inertial acceleration of the body CG, in B (mm/ms^2);
-    domega_out: (3,) body angular acceleration in B (rad/ms^2).
-    """
-    A = np.empty((6, 6))
-    b = np.empty(6)
-    L3 = np.empty((3, 3))
-    c = np.empty((2, 3))
-    J = np.empty((2, 3, 3))
-    mass_matrix(m_b, I_b, m_w, I_w, cg_w, hinge, R, A, c, J)
-    rhs(I_b, m_w, hinge, c, J, w, dw, omega_B, F_ext_B, M_ext_B, b)
-    factor_mass_matrix(A, longitudinal, L3)
-    solve_factored(A, L3, b, longitudinal, a_out, domega_out)
-
-
-# ---------------------------------------------------------------------------
-# momentum and centre of mass (diagnostics)
-# ---------------------------------------------------------------------------
-@njit(cache=True)
-def system_cg(y, R, m_b, m_w, cg_w, hinge, out):
-    """Centre of mass of the 3-body system in W (mm).
-
-    y: (13,) state; R: (2,3,3) R_BW; m_b, m_w (mg); cg_w: (2,3) wing CGs in
-    their own frames (mm); hinge: (2,3) in B (mm); out: (3,).
-    """
-    R_WB = np.empty((3, 3))
-    quat_to_matrix_nb(y[3:7], R_WB)
-    c = np.empty((2, 3))
-    wing_cgs(R, cg_w, hinge, c)
-    m = m_b + 2.0 * m_w
-    s = np.empty(3)
-    for k in range(3):
-        s[k] = m_w * (c[0, k] + c[1, k]) / m
-    _matvec(R_WB, s, out)
-    for k in range(3):
-        out[k] += y[k]
-
-
-@njit(cache=True)
-def system_momentum(y, R, w, m_b, I_b, m_w, I_w, cg_w, hinge, P_out, H_out):
-    """Total linear momentum and angular momentum about the system CG, in W.
-
-    y: (13,) state; R: (2,3,3) R_BW; w: (2,3) wing angular velocity relative
-    to the body in B (rad/ms); mass arguments as :func:`mass_matrix_rhs`.
-    P_out: (3,) linear momentum (mg*mm/ms); H_out: (3,) angular momentum about
-    the system CG (mg*mm^2/ms), both in W.
-    """
-    R_WB = np.empty((3, 3))
-    quat_to_matrix_nb(y[3:7], R_WB)
-    omega = y[10:13]
-    v_B = np.empty(3)
-    for k in range(3):  # v_B = R_WB^T v_W
-        v_B[k] = R_WB[0, k] * y[7] + R_WB[1, k] * y[8] + R_WB[2, k] * y[9]
-    c = np.empty((2, 3))
-    wing_cgs(R, cg_w, hinge, c)
-    m = m_b + 2.0 * m_w
-    # positions (rel. body CG) and velocities of the three CGs, in B
-    pos = np.zeros((3, 3))
-    vel = np.zeros((3, 3))
-    mass = np.array([m_b, m_w, m_w])
-    rho = np.empty(3)
-    t1 = np.empty(3)
-    t2 = np.empty(3)
-    for k in range(3):
-        vel[0, k] = v_B[k]
-    for i in range(2):
-        for k in range(3):
-            pos[1 + i, k] = c[i, k]
-            rho[k] = c[i, k] - hinge[i, k]
-        _cross(omega, c[i], t1)
-        _cross(w[i], rho, t2)
-        for k in range(3):
-            vel[1 + i, k] = v_B[k] + t1[k] + t2[k]
-    r_s = np.zeros(3)
-    v_s = np.zeros(3)
-    for j in range(3):
-        for k in range(3):
-            r_s[k] += mass[j] * pos[j, k] / m
-            v_s[k] += mass[j] * vel[j, k] / m
-    P = np.zeros(3)
-    H = np.zeros(3)
-    _matvec(I_b, omega, t1)
-    for k in range(3):
-        H[k] = t1[k]
-    J = np.empty((3, 3))
-    Om = np.empty(3)
-    for i in range(2):
-        _rotate_inertia(R[i], I_w[i], J)
-        for k in range(3):
-            Om[k] = omega[k] + w[i, k]
-        _matvec(J, Om, t1)
-        for k in range(3):
-            H[k] += t1[k]
-    for j in range(3):
-        for k in range(3):
-            P[k] += mass[j] * vel[j, k]
-            t1[k] = pos[j, k] - r_s[k]
-            t2[k] = vel[j, k] - v_s[k]
-        _cross(t1, t2, rho)
-        for k in range(3):
-            H[k] += mass[j] * rho[k]
-    _matvec(R_WB, P, P_out)
-    _matvec(R_WB, H, H_out)
-
-
-# ---------------------------------------------------------------------------
-# integrator (no aerodynamics: gravity and a constant extra wrench only)
-# ---------------------------------------------------------------------------
-@njit(cache=True)
-def state_derivative(y, t, phase, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0, tau, F_ext_B, M_ext_B, g,
-                     longitudinal, dy):
-    """dy/dt of the state y = [p_W, q_WB, v_W, omega_B] (13,) with flapping wings.
-
-    t: time since the start of flapping (ms, for the start-up ramp); phase:
-    wing phase (cycles); coef, cmd, tilt0, tau: as :func:`guf.plant.kinematics.wing_poses`
-    (tau <= 0 disables the ramp; zero coefficients and command offsets give
-    still wings); mass arguments as :func:`mass_matrix_rhs`; F_ext_B, M_ext_B:
-    (3,) extra force and moment about the body CG in B besides gravity; g:
-    gravitational acceleration (mm/ms^2, 0 switches gravity off);
-    longitudinal: hold the fly in the x-z plane (see :func:`body_accelerations`).
-    dy: (13,) output, [v_W, qdot, a_W, domega_B].
-    """
-    R_WB = np.empty((3, 3))
-    quat_to_matrix_nb(y[3:7], R_WB)
-    R = np.empty((2, 3, 3))
-    w = np.empty((2, 3))
-    dw = np.empty((2, 3))
-    ang = np.empty((2, 10))
-    wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang)
-    c = np.empty((2, 3))
-    wing_cgs(R, cg_w, hinge, c)
-    F = np.empty(3)
-    M = np.empty(3)
-    gravity_wrench(R_WB, m_b, m_w, c, g, F, M)
-    for k in range(3):
-        F[k] += F_ext_B[k]
-        M[k] += M_ext_B[k]
-    a = np.empty(3)
-    dom = np.empty(3)
-    body_accelerations(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, y[10:13], F, M, longitudinal, a, dom)
-    qd = np.empty(4)
-    quat_derivative(y[3:7], y[10:13], qd)
-    aW = np.empty(3)
-    _matvec(R_WB, a, aW)
-    for k in range(3):
-        dy[k] = y[7 + k]
-        dy[7 + k] = aW[k]
-        dy[10 + k] = dom[k]
-    for k in range(4):
-        dy[3 + k] = qd[k]
-
-
-@njit(cache=True)
-def rk4_step(y, t, phase, dt, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0, tau, F_ext_B, M_ext_B, g,
-             longitudinal, y_out):
-    """One classical RK4 step of :func:`state_derivative` from (t, phase) over dt (ms).
-
-    The phase advances at the commanded frequency cmd[0] (1/ms) within the
-    step; the caller advances it by cmd[0] * dt afterwards. The command and
-    the extra wrench are held constant over the step. The quaternion is
-    renormalised at the end. y_out: (13,) output (may not alias y).
-    """
-    n = y.size
-    f = cmd[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    yt = np.empty(n)
-    state_derivative(y, t, phase, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0, tau, F_ext_B, M_ext_B, g,
-                     longitudinal, k1)
-    for k in range(n):
-        yt[k] = y[k] + 0.5 * dt * k1[k]
-    state_derivative(yt, t + 0.5 * dt, phase + 0.5 * dt * f, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0,
-                     tau, F_ext_B, M_ext_B, g, longitudinal, k2)
-    for k in range(n):
-        yt[k] = y[k] + 0.5 * dt * k2[k]
-    state_derivative(yt, t + 0.5 * dt, phase + 0.5 * dt * f, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0,
-                     tau, F_ext_B, M_ext_B, g, longitudinal, k3)
-    for k in range(n):
-        yt[k] = y[k] + dt * k3[k]
-    state_derivative(yt, t + dt, phase + dt * f, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0, tau, F_ext_B,
-                     M_ext_B, g, longitudinal, k4)
-    for k in range(n):
-        y_out[k] = y[k] + dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-    qn = math.sqrt(y_out[3] ** 2 + y_out[4] ** 2 + y_out[5] ** 2 + y_out[6] ** 2)
-    for k in range(3, 7):
-        y_out[k] /= qn
-
-
-@njit(cache=True)
-def rk4_integrate(y0, t0, phase0, dt, n_steps, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0, tau, F_ext_B,
-                  M_ext_B, g, longitudinal, Y):
-    """n_steps RK4 steps from y0 at (t0, phase0): Y (n_steps+1, 13) receives the states.
-
-    Step k starts at t = t0 + k dt and phase = phase0 + cmd[0] k dt (computed,
-    not accumulated). Other arguments as :func:`rk4_step`.
-    """
-    f = cmd[0]
-    for k in range(y0.size):
-        Y[0, k] = y0[k]
-    for s in range(n_steps):
-        rk4_step(Y[s], t0 + s * dt, phase0 + f * (s * dt), dt, m_b, I_b, m_w, I_w, cg_w, hinge, coef, cmd, tilt0,
-                 tau, F_ext_B, M_ext_B, g, longitudinal, Y[s + 1])
-
-
-# ---------------------------------------------------------------------------
-# plain numpy reference (readable, slow)
-# ---------------------------------------------------------------------------
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def newton_euler_residual_reference(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B, a,
-                                    domega) -> np.ndarray:
-    """Residual (6,) of the summed Newton-Euler equations at trial accelerations (a, domega).
-
-    Written body by body from the kinematics, independent of the assembled
-    mass matrix. Arguments as :func:`mass_matrix_rhs`.
-    """
-    om = np.asarray(omega_B, float)
-    a = np.asarray(a, float)
-    dom = np.asarray(domega, float)
-    force = m_b * a
-    moment = I_b @ dom + np.cross(om, I_b @ om)
-    for i in range(2):
-        rho = R[i] @ cg_w[i]
-        c = hinge[i] + rho
-        cdot = np.cross(w[i], rho)
-        cddot = np.cross(dw[i], rho) + np.cross(w[i], cdot)
-        a_c = a + np.cross(dom, c) + np.cross(om, np.cross(om, c)) + 2.0 * np.cross(om, cdot) + cddot
-        Om = om + w[i]
-        Omdot = dom + dw[i] + np.cross(om, w[i])
-        J = R[i] @ I_w[i] @ R[i].T
-        force = force + m_w * a_c
-        moment = moment + np.cross(c, m_w * a_c) + J @ Omdot + np.cross(Om, J @ Om)
-    return np.concatenate([force - F_ext_B, moment - M_ext_B])
-
-
-def body_accelerations_reference(m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B,
-                                 longitudinal: bool = False):
-    """NumPy reference of :func:`body_accelerations`: returns (a (3,), domega (3,)) in B.
-
-    The residual is affine in x = (a, domega), so its columns at unit
-    accelerations minus its value at zero give the mass matrix, and minus the
-    value at zero is the right-hand side; then ``np.linalg.solve``.
-    """
-    args = (m_b, I_b, m_w, I_w, cg_w, hinge, R, w, dw, omega_B, F_ext_B, M_ext_B)
-    r0 = newton_euler_residual_reference(*args, np.zeros(3), np.zeros(3))
-    A = np.empty((6, 6))
-    for k in range(6):
-        e = np.zeros(6)
-        e[k] = 1.0
-        A[:, k] = newton_euler_residual_reference(*args, e[:3], e[3:]) - r0
-    x = np.zeros(6)
-    if longitudinal:
-        idx = np.array([0, 2, 4])
-        x[idx] = np.linalg.solve(A[np.ix_(idx, idx)], -r0[idx])
-    else:
-        x = np.linalg.solve(A, -r0)
-    return x[:3], x[3:]

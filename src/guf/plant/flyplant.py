@@ -45,7 +45,6 @@ from guf.plant.dynamics import (
     gravity_wrench,
     quat_derivative,
     quat_to_matrix_nb,
-    wing_cgs,
 )
 from guf.plant.disturbances import Wind, is_steady_packed, wind_at
 from guf.errors import GufError
@@ -66,10 +65,6 @@ REC_SIZE = 53
 
 STATUS = {0: "ok", 1: "not a finite number", 2: "speed beyond the physical limit", 3: "body turned over",
           4: "body spinning beyond the physical limit"}
-
-
-class DivergenceError(GufError):
-    """A simulation that left the physical envelope."""
 
 
 @njit(cache=True)

@@ -13,8 +13,8 @@ from tqdm.auto import tqdm
 from guf._version import __version__
 from guf.conventions import UNITS
 from guf.plant.kinematics import COMMAND_FIELDS, WingCommand
-from guf.plant.flyplant import (REC_ANG, REC_F, REC_PHASE, REC_SIZE, REC_T, REC_Y, STATUS, FlyPlant, PlantState, euler_zyx,
-                       initial_state, record_row)
+from guf.plant.flyplant import (REC_ANG, REC_F, REC_PHASE, REC_T, REC_Y, STATUS, FlyPlant, PlantState, euler_zyx,
+                                initial_state, record_row)
 
 JOINTS = ["stroke", "stroke_rate", "stroke_acc", "deviation", "deviation_rate", "deviation_acc", "rotation",
           "rotation_rate", "rotation_acc", "stroke_plane"]

@@ -11,7 +11,6 @@ Writes docs/integrator_convergence.png and docs/integrator_convergence.json.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 

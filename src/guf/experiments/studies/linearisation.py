@@ -73,10 +73,6 @@ def validate_against_full(lm: LongitudinalModel, n: int = 60, seed: int = 7) -> 
                               "theta_ddot_R": float(np.sqrt(np.mean(errs[:, 2] ** 2)))}}
 
 
-def _fmt(v, nd=4):
-    return f"{v:+.{nd}f}".replace("+", " ") if abs(v) >= 10 ** -(nd + 1) else " 0"
-
-
 def _poly(c, var="v"):
     terms = []
     deg = len(c) - 1
