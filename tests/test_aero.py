@@ -18,9 +18,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from guf.plant import aero as A
-from guf.conventions import MIRROR, mirror_axial, mirror_point, mirror_rotation
+from guf.conventions import MIRROR
 from guf.plant.kinematics import Kinematics, WingCommand, wing_poses_at
 from guf.plant.morphology import Body, Morphology, Wing
+
+from mirror import mirror_axial, mirror_point, mirror_rotation
 
 RHO = 0.0013  # mg/mm^3, paper Table I
 SETS = ("fmech", "dickinson1999")

@@ -1,4 +1,4 @@
-"""Tests of guf.conventions: units, frames, rotations, quaternions, mirror maps.
+"""Tests of guf.conventions: units, frames, rotations, quaternions, and the mirror maps (tests/mirror.py).
 
 Authorities: SI unit arithmetic; the right-hand rule written out by hand;
 SciPy's ``Rotation`` (scalar-last quaternions, active rotations) and, when
@@ -15,6 +15,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from guf import conventions as cv
+
+from mirror import mirror_axial, mirror_point, mirror_rotation
 
 EX, EY, EZ = np.eye(3)
 
@@ -149,19 +151,19 @@ def test_mirror_maps_consistent():
     rng = np.random.default_rng(4)
     for _ in range(20):
         a, b, p = rng.normal(size=(3, 3))
-        np.testing.assert_array_equal(cv.mirror_point(a), M @ a)
-        np.testing.assert_array_equal(cv.mirror_axial(a), -(M @ a))
+        np.testing.assert_array_equal(mirror_point(a), M @ a)
+        np.testing.assert_array_equal(mirror_axial(a), -(M @ a))
         np.testing.assert_allclose(
-            np.cross(cv.mirror_point(a), cv.mirror_point(b)), cv.mirror_axial(np.cross(a, b)), atol=1e-14
+            np.cross(mirror_point(a), mirror_point(b)), mirror_axial(np.cross(a, b)), atol=1e-14
         )
-        np.testing.assert_array_equal(cv.mirror_point(cv.mirror_point(a)), a)
-        np.testing.assert_array_equal(cv.mirror_axial(cv.mirror_axial(a)), a)
+        np.testing.assert_array_equal(mirror_point(mirror_point(a)), a)
+        np.testing.assert_array_equal(mirror_axial(mirror_axial(a)), a)
         rotvec = rng.normal(size=3)
         R = Rotation.from_rotvec(rotvec).as_matrix()
-        Rm = cv.mirror_rotation(R)
+        Rm = mirror_rotation(R)
         np.testing.assert_allclose(Rm @ Rm.T, np.eye(3), atol=1e-14)
         assert np.linalg.det(Rm) == pytest.approx(1.0, abs=1e-14)
-        np.testing.assert_allclose(Rm @ cv.mirror_point(p), cv.mirror_point(R @ p), atol=1e-14)
+        np.testing.assert_allclose(Rm @ mirror_point(p), mirror_point(R @ p), atol=1e-14)
         np.testing.assert_allclose(
-            Rm, Rotation.from_rotvec(cv.mirror_axial(rotvec)).as_matrix(), atol=1e-14
+            Rm, Rotation.from_rotvec(mirror_axial(rotvec)).as_matrix(), atol=1e-14
         )

@@ -10,7 +10,6 @@ from scipy.integrate import solve_ivp
 
 from guf.plant.aero import Aero
 from guf.design.averaged import LongitudinalModel, build_fit, fit_key, load_or_build_fit, FitGrid
-from guf.io import cache_dir
 from guf.errors import EnvelopeError, NoTrimError
 from guf.design.linear import Linearisation, Trim, envelope, linearisation_at, null_direction, trim
 from guf.plant.model import FlyModel

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from guf.errors import GufError
-from guf.vision.emd import (EMDArray, EMDParams, emd_step, emd_step_reference, grating_response_closed_form,
-                            lowpass_coefficients, photoreceptor_kernel)
+from guf.vision.emd import (EMDArray, EMDParams, emd_step, grating_response_closed_form, lowpass_coefficients,
+                            photoreceptor_kernel)
+
+
+def emd_step_reference(x_new, x_old, dA, pairs, a, b0, b1):
+    """NumPy reference of guf.vision.emd.emd_step: returns (new delayed state, responses)."""
+    d = a * dA + b0 * x_old + b1 * x_new
+    return d, x_new[pairs[:, 0]] * d[pairs[:, 1]] - d[pairs[:, 0]] * x_new[pairs[:, 1]]
 
 
 def drifting_pair_mean(wavelength, spacing, speed, h=0.5, tau=35.0, c=0.4, m=0.5, periods=6, params=None):

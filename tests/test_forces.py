@@ -1,6 +1,5 @@
 """Force report and hover trim of the full model (issue 2)."""
 
-import dataclasses
 import math
 
 import numpy as np

@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 
 from guf.plant import kinematics as K
-from guf.conventions import MIRROR, mirror_axial, mirror_rotation, rot_x, rot_y, rot_z
+from guf.conventions import MIRROR, rot_x, rot_y, rot_z
 from guf.plant.kinematics import CommandError, Kinematics, WingCommand
+
+from mirror import mirror_axial, mirror_rotation
 
 TILT0 = 0.05  # a nonzero baseline stroke-plane tilt (rad), to exercise chi
 H = 1e-5  # finite-difference step, ms: truncation ~1e-9, round-off ~1e-11
@@ -29,13 +31,6 @@ CMD_ALL = WingCommand(frequency=0.23, mean_stroke=0.2, amplitude=0.15, amplitude
 CMD_SYM = WingCommand(frequency=0.19, mean_stroke=-0.25, amplitude=-0.2, stroke_plane=-0.2, rotation_offset=0.15)
 
 
-def _angles(kin, cmd, phase, t, ramp, side):
-    """Joint angles (10,) of one wing, from the compiled kernel."""
-    out = np.zeros(10)
-    K.joint_angles(kin.coefficients, phase, t, kin.ramp_tau if ramp else 0.0, cmd.as_array(), side, TILT0, out)
-    return out
-
-
 def _poses(kin, cmd, phase, t, ramp):
     R = np.zeros((2, 3, 3))
     w = np.zeros((2, 3))
@@ -43,6 +38,22 @@ def _poses(kin, cmd, phase, t, ramp):
     ang = np.zeros((2, 10))
     K.wing_poses(kin.coefficients, phase, t, kin.ramp_tau if ramp else 0.0, cmd.as_array(), TILT0, R, w, dw, ang)
     return R, w, dw, ang
+
+
+def _angles(kin, cmd, phase, t, ramp, side):
+    """Joint angles (10,) of one wing (side +1 left, -1 right), from the compiled kernel."""
+    return _poses(kin, cmd, phase, t, ramp)[3][0 if side > 0 else 1]
+
+
+def _held_left_pose(stroke=0.0, deviation=0.0, rotation=0.0, tilt=0.0):
+    """R_BW (3,3) of the left wing held at fixed joint angles (rad), from the compiled kernel: a Fourier
+    table with constant terms only, the default command, no ramp."""
+    coef = np.zeros((3, 15))
+    coef[:, 0] = stroke, deviation, rotation
+    R, w, dw, ang = np.zeros((2, 3, 3)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 10))
+    K.wing_poses(coef, 0.0, 0.0, 0.0, WingCommand().as_array(), tilt, R, w, dw, ang)
+    np.testing.assert_array_equal(ang[0, [0, 3, 6, 9]], [stroke, deviation, rotation, tilt])
+    return R[0]
 
 
 def _axial(S):
@@ -101,30 +112,24 @@ def test_ramp_closed_form():
 # --------------------------------------------------------------------------
 @pytest.mark.parametrize("side", [1.0, -1.0], ids=["left_angles", "right_angles"])
 def test_pose_matrix_is_the_documented_composition(side):
-    """pose_from_angles builds R_BW = Ry(chi) Rz(stroke) Rx(deviation) Ry(rotation) (1e-15)."""
+    """wing_poses builds R_BW = Ry(chi) Rz(stroke) Rx(deviation) Ry(rotation) from each wing's own joint
+    angles (the right wing's pose is then mirrored, R -> M R M) (1e-15)."""
     kin = Kinematics()
+    k = 0 if side > 0 else 1
     for phase in np.random.default_rng(6).uniform(0, 1, 10):
-        ang = _angles(kin, CMD_ALL, phase, 0.0, False, side)
-        R, w, dw = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
-        K.pose_from_angles(ang, R, w, dw)
+        R, _, _, angles = _poses(kin, CMD_ALL, phase, 0.0, False)
+        ang = angles[k]
+        as_left = R[0] if k == 0 else MIRROR @ R[1] @ MIRROR
         expected = rot_y(ang[9]) @ rot_z(ang[0]) @ rot_x(ang[3]) @ rot_y(ang[6])
-        np.testing.assert_allclose(R, expected, atol=1e-15)
+        np.testing.assert_allclose(as_left, expected, atol=1e-15)
 
 
 def test_zero_angles_pose_and_sign_of_stroke():
     """At zero angles the left wing points along +y_B with the chord up (R = I); a positive
     stroke angle swings the span backwards (-x), a positive deviation lifts the tip (+z)."""
-    R, w, dw = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
-    K.pose_from_angles(np.zeros(10), R, w, dw)
-    np.testing.assert_array_equal(R, np.eye(3))
-    ang = np.zeros(10)
-    ang[0] = 0.3
-    K.pose_from_angles(ang, R, w, dw)
-    assert R[0, 1] < 0
-    ang = np.zeros(10)
-    ang[3] = 0.3
-    K.pose_from_angles(ang, R, w, dw)
-    assert R[2, 1] > 0
+    np.testing.assert_array_equal(_held_left_pose(), np.eye(3))
+    assert _held_left_pose(stroke=0.3)[0, 1] < 0
+    assert _held_left_pose(deviation=0.3)[2, 1] > 0
 
 
 @pytest.mark.parametrize("ramp", [True, False], ids=["ramp", "steady"])

@@ -16,9 +16,11 @@ import numpy as np
 import pytest
 
 from guf.plant.aero import Aero
-from guf.conventions import G_MM_MS2, mirror_axial, rot_y
+from guf.conventions import G_MM_MS2, rot_y
 from guf.plant.kinematics import WingCommand
 from guf.plant.model import FlyModel, averaged_wrench, body_frame_velocity, instantaneous_strip_forces
+
+from mirror import mirror_axial
 
 SETS = ("fmech", "dickinson1999")
 LENGTH = 1.0  # mm: moments are compared with weight * 1 mm

@@ -136,21 +136,6 @@ def rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def mirror_point(p: np.ndarray) -> np.ndarray:
-    """Reflect a point, velocity or force (polar vector) left <-> right."""
-    return p * np.array([1.0, -1.0, 1.0])
-
-
-def mirror_axial(w: np.ndarray) -> np.ndarray:
-    """Reflect an angular velocity, moment or other axial vector left <-> right."""
-    return w * np.array([-1.0, 1.0, -1.0])
-
-
-def mirror_rotation(R: np.ndarray) -> np.ndarray:
-    """Reflect a rotation matrix left <-> right: M R M."""
-    return MIRROR @ R @ MIRROR
-
-
 # --------------------------------------------------------------------------
 # quaternions, scalar first (w, x, y, z), representing R_WB
 # --------------------------------------------------------------------------

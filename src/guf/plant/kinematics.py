@@ -247,7 +247,14 @@ def ramp(t, tau):
 
 @njit(cache=True)
 def _angles(stroke_mean, ser, t, tau, cmd, side, tilt0):
-    """Joint angles, rates and accelerations of one wing as a 10-tuple (see :func:`joint_angles`)."""
+    """Joint angles of one wing with first and second time derivatives, as a 10-tuple.
+
+    stroke_mean: the baseline mean stroke coef[0, 0] (rad); ser: :func:`series3` at the wing phase;
+    t: time since start (ms) for the ramp (tau <= 0 disables it); cmd: 7-vector (see WingCommand);
+    side: +1 left, -1 right; tilt0: baseline stroke-plane tilt (rad). Returns stroke, dstroke,
+    ddstroke, deviation, ..., rotation, ..., and the wing's stroke-plane tilt chi (rad, rad/ms,
+    rad/ms^2; chi constant in time).
+    """
     f = cmd[0]
     s, ds, dds = ramp(t, tau)
     # stroke: mean a0 kept, oscillation scaled by the amplitude modes, offset added
@@ -270,22 +277,6 @@ def _angles(stroke_mean, ser, t, tau, cmd, side, tilt0):
     o7 = ds * a + s * dx * f
     o8 = dds * a + 2.0 * ds * dx * f + s * ddx * f * f
     return o0, o1, o2, o3, o4, o5, o6, o7, o8, tilt0 + cmd[4] + side * cmd[5]
-
-
-@njit(cache=True)
-def joint_angles(coef, phase, t, tau, cmd, side, tilt0, out):
-    """Joint angles of one wing with first and second time derivatives.
-
-    coef: (3, 15) Fourier coefficients (rad); phase: wing phase (cycles);
-    t: time since start (ms) for the ramp (tau <= 0 disables it);
-    cmd: 7-vector (see WingCommand); side: +1 left, -1 right; tilt0: baseline
-    stroke-plane tilt (rad).
-    out: (10,) filled with stroke, dstroke, ddstroke, deviation, ..., rotation,
-    ..., and the wing's stroke-plane tilt chi (rad, constant in time).
-    """
-    a = _angles(coef[0, 0], series3(coef, phase), t, tau, cmd, side, tilt0)
-    for i in range(10):
-        out[i] = a[i]
 
 
 @njit(cache=True)
@@ -333,23 +324,13 @@ def _pose(ang):
 
 
 @njit(cache=True)
-def pose_from_angles(ang, R, w, dw):
-    """Left-wing pose in B from joint angles (output of joint_angles).
-
-    R: (3,3) R_BW; w: (3,) angular velocity of the wing relative to the body,
-    in B (rad/ms); dw: (3,) its time derivative in B (rad/ms^2).
-    """
-    t = _pose((ang[0], ang[1], ang[2], ang[3], ang[4], ang[5], ang[6], ang[7], ang[8], ang[9]))
-    for i in range(3):
-        for j in range(3):
-            R[i, j] = t[3 * i + j]
-        w[i] = t[9 + i]
-        dw[i] = t[12 + i]
-
-
-@njit(cache=True)
 def wing_poses(coef, phase, t, tau, cmd, tilt0, R, w, dw, ang):
-    """Poses of both wings in B. R: (2,3,3), w, dw: (2,3), ang: (2,10) work/output.
+    """Poses of both wings in B. R: (2,3,3) R_BW; w, dw: (2,3) wing angular velocity relative to the
+    body, in B (rad/ms), and its rate (rad/ms^2); ang: (2,10) each wing's joint angles: stroke, its
+    rate and acceleration, deviation (the same three), rotation (the same three) and the wing's
+    stroke-plane tilt chi (rad, rad/ms, rad/ms^2). coef (3,15) Fourier table (rad); phase (cycles);
+    t, tau (ms): the start-up ramp (tau <= 0 disables it); cmd (7,) a WingCommand as an array;
+    tilt0: baseline stroke-plane tilt (rad).
 
     Index 0 is the left wing, 1 the right (the mirror image of a left wing
     driven by the right wing's own joint angles: R -> M R M, w -> -M w).
@@ -418,7 +399,8 @@ def baseline_angles(kin: Kinematics, phase) -> np.ndarray:
 
 def joint_angles_reference(kin: Kinematics, phase: float, command: WingCommand, side: int,
                            t: float | None = None) -> np.ndarray:
-    """Numpy reference of :func:`joint_angles` (same (10,) layout)."""
+    """Numpy reference of one wing's joint angles (side +1 left, -1 right): a row of the ``ang`` output
+    of :func:`wing_poses`, same (10,) layout (rad, rad/ms, rad/ms^2)."""
     c = kin.coefficients
     k = np.arange(1, N_HARMONICS + 1)
     w = 2 * np.pi * k
@@ -453,7 +435,8 @@ def joint_angles_reference(kin: Kinematics, phase: float, command: WingCommand, 
 
 
 def pose_reference(ang: np.ndarray):
-    """Numpy reference of :func:`pose_from_angles`: (R_BW, omega_B, domega_B) of a left wing.
+    """Numpy reference of a left wing's pose from its joint angles ang (10,) (as :func:`wing_poses` builds
+    it): (R_BW (3,3), omega_B (3,) rad/ms, domega_B (3,) rad/ms^2), relative to the body, in B.
 
     Built from the elementary rotations: omega_S = dphi e_z + dth Rz e_x + dpsi Rz Rx e_y,
     differentiated with the product rule.

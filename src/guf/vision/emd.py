@@ -96,12 +96,6 @@ def emd_step(x_new, x_old, dA, pairs, a, b0, b1, out):
         out[k] = x_new[ia] * dA[ib] - dA[ia] * x_new[ib]
 
 
-def emd_step_reference(x_new, x_old, dA, pairs, a, b0, b1):
-    """Numpy reference of :func:`emd_step`: returns (new delayed state, responses)."""
-    d = a * dA + b0 * x_old + b1 * x_new
-    return d, x_new[pairs[:, 0]] * d[pairs[:, 1]] - d[pairs[:, 0]] * x_new[pairs[:, 1]]
-
-
 class EMDArray:
     """The detector array with its state: feed receptor frames at a fixed step h (ms).
 
