@@ -1,4 +1,69 @@
-"""guf: a Python Grand Unified Fly for closed-loop fruit-fly flight."""
+"""guf: a Python Grand Unified Fly for closed-loop fruit-fly flight.
+
+The entry points a user needs are importable from here (``guf.FlyModel``, ``from guf import fly``); each is
+imported from its module on first use (PEP 562), so ``import guf`` itself stays cheap (no numpy, numba or
+python-control). Units inside guf are mg, mm, ms and rad (see :mod:`guf.conventions`).
+
+* the flapping fly: FlyModel, WingCommand, averaged_wrench, hover_trim; FlyPlant, PlantState,
+  initial_state and fly (open-loop flight);
+* the design model: LongitudinalModel, trim, linearisation_at, envelope; the controller:
+  ControllerDesign, design_from_model, paper_preset, analysis, margins;
+* motion vision: Eye, make_scene;
+* experiments: ExperimentConfig, load (a config file), load_spec and run_sweep (sweeps).
+"""
+
+from __future__ import annotations
+
+import importlib
+
 from guf._version import __version__
 
-__all__ = ["__version__"]
+#: public name -> the module that defines it (imported on first access)
+_API = {
+    # the flapping fly (guf.plant)
+    "FlyModel": "guf.plant.model",
+    "averaged_wrench": "guf.plant.model",
+    "WingCommand": "guf.plant.kinematics",
+    "hover_trim": "guf.plant.forces",
+    "FlyPlant": "guf.plant.flyplant",
+    "PlantState": "guf.plant.flyplant",
+    "initial_state": "guf.plant.flyplant",
+    "fly": "guf.plant.simulate",
+    # the design model and the controller (guf.design)
+    "LongitudinalModel": "guf.design.averaged",
+    "trim": "guf.design.linear",
+    "linearisation_at": "guf.design.linear",
+    "envelope": "guf.design.linear",
+    "ControllerDesign": "guf.design.controller",
+    "design_from_model": "guf.design.controller",
+    "paper_preset": "guf.design.controller",
+    "analysis": "guf.design.controller",
+    "margins": "guf.design.controller",
+    # motion vision (guf.vision)
+    "Eye": "guf.vision.eye",
+    "make_scene": "guf.vision.scene",
+    # ---- the closed loop (guf.loop): its names (run, Loop, LoopResult, ...) go here ----
+    # experiments (guf.experiments)
+    "ExperimentConfig": "guf.experiments.config",
+    "load": "guf.experiments.config",
+    "load_spec": "guf.experiments.sweep",
+    "run_sweep": "guf.experiments.sweep",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    """The public name ``name`` from its module (imported now, then cached in this module)."""
+    try:
+        module = _API[name]
+    except KeyError:
+        raise AttributeError(f"module 'guf' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    """This module's attributes and the public names not yet imported."""
+    return sorted(set(globals()) | set(__all__))

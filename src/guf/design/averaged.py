@@ -221,6 +221,10 @@ class LongitudinalModel:
 
     Units: mm/ms (= m/s), rad, rad/ms; phi in rad, f in 1/ms (kHz). World-frame
     velocities; theta positive nose down.
+
+    model: the full :class:`~guf.plant.model.FlyModel` whose wingbeat averages are fitted; fit: a
+    ready :class:`StrokeAveragedFit` (default: from the disk cache, or built, a few seconds);
+    pitch_damping: also fit the wings' pitch-rate dependence (beyond the paper).
     """
 
     model: FlyModel = field(default_factory=FlyModel)

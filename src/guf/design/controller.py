@@ -31,7 +31,14 @@ from guf.design.linear import Envelope, Linearisation, Trim, envelope, linearisa
 
 @dataclass(frozen=True)
 class ControllerDesign:
-    """The nested controller: gains, the linearisation it was designed on, the feedforward fits."""
+    """The nested controller: gains, the linearisation it was designed on, the feedforward fits.
+
+    Paper units (mm, ms, rad, kHz). lin: the :class:`~guf.design.linear.Linearisation` (its d (2,) is the
+    input direction); pitch loop C_theta = K (s + z) / (s + p) (K dimensionless, z and p in rad/ms);
+    speed loop C_x = ki / s (ki in rad per mm/ms per ms); altitude-rate gain kz (kHz per mm/ms);
+    feedforward fits in numpy.polyval order of the desired speed (mm/ms): phi_fit (2,) rad,
+    f_fit (3,) 1/ms, theta_fit (2,) rad; name: a label ("guf", "paper").
+    """
 
     lin: Linearisation
     K: float  # lead gain
@@ -201,6 +208,12 @@ def closed_loop_stable_with_gain(L, k: float) -> bool:
 def margins(L) -> dict:
     """Every crossover, gain and phase margins, the disk margin and the delay margin of a SISO loop L.
 
+    L: a continuous-time SISO python-control system (time in ms, so frequencies in rad/ms), the loop
+    gain with negative unit feedback. Returns a dict: closed_loop_stable; gain_crossovers_rad_ms and
+    phase_margins_deg (one per crossover); phase_crossovers_rad_ms; the gain factors there;
+    gain_may_fall_by / gain_may_rise_by; delay_margin_ms (smallest positive delay that destabilises,
+    None without one); disk_margin_alpha and disk_gain_margins.
+
     Valid for open-loop unstable L: stability is checked on closed-loop poles,
     gain margins are reported as the factors by which the gain may fall (lower)
     and rise (upper) before the closed loop loses stability.
@@ -301,6 +314,15 @@ def speed_gain_for_crossover(design: ControllerDesign, w_target: float) -> float
 
 def design_from_model(lm, speed: float = 0.25, env: Envelope | None = None,
                       speed_crossover: float | None = None) -> ControllerDesign:
+    """The paper's procedure on guf's own design model ``lm`` (a :class:`~guf.design.averaged.LongitudinalModel`).
+
+    Linearise at ``speed`` (forward speed, mm/ms = m/s); d from B's first row; K of the lead by maximum
+    phase margin; the feedforward fits of the envelope ``env`` (default :func:`~guf.design.linear.envelope`
+    of ``lm``); and the speed-loop integral gain ki chosen so that the speed loop crosses over where the
+    paper's design does (``speed_crossover`` in rad/ms, by default computed from :func:`paper_preset`:
+    0.0026 rad/ms, a 937 ms rise time). The paper chose ki = 0.01 by hand for its plant; guf's pitch loop
+    has a lower DC gain, so the same ki would be 3x slower. Returns a :class:`ControllerDesign`.
+    """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Badly conditioned filter coefficients")
         return _design_from_model(lm, speed, env, speed_crossover)
@@ -308,15 +330,7 @@ def design_from_model(lm, speed: float = 0.25, env: Envelope | None = None,
 
 def _design_from_model(lm, speed: float = 0.25, env: Envelope | None = None,
                        speed_crossover: float | None = None) -> ControllerDesign:
-    """The paper's procedure on guf's own design model.
-
-    Linearise at ``speed``; d from B's first row; K of the lead by maximum phase
-    margin; the feedforward fits of the envelope; and the speed-loop integral gain
-    ki chosen so that the speed loop crosses over where the paper's design does
-    (``speed_crossover``, by default computed from :func:`paper_preset`:
-    0.0026 rad/ms, a 937 ms rise time). The paper chose ki = 0.01 by hand for its
-    plant; guf's pitch loop has a lower DC gain, so the same ki would be 3x slower.
-    """
+    """:func:`design_from_model` without its warning filter."""
     lin = linearisation_at(lm, speed)
     K = max_phase_margin_gain(lin.H_v_theta())
     env = env if env is not None else envelope(lm)
@@ -353,6 +367,14 @@ def discretise(design: ControllerDesign, dt: float, method: str = "tustin"):
 
 
 def analysis(design: ControllerDesign, dt: float | None = None) -> dict:
+    """Margins of every loop of ``design`` (a JSON-ready dict; times in ms, frequencies in rad/ms, angles in deg).
+
+    Pitch loop with the outer loops open as in the paper; speed and altitude loops (and the pitch loop
+    again) with the others closed: each as :func:`margins`. Also the closed-loop poles (1/ms, [re, im]
+    pairs) and the step metrics (rise and settling times, ms; overshoot, %) of the linear design. With
+    ``dt`` (the controller step, ms) every delay margin is also given reduced by the dt/2 delay of
+    sampling and holding at dt.
+    """
     with warnings.catch_warnings():
         # python-control's tf algebra on coefficients ~1e-6 makes scipy warn about conditioning;
         # every margin below is computed from frequency responses and closed-loop poles instead
@@ -361,9 +383,7 @@ def analysis(design: ControllerDesign, dt: float | None = None) -> dict:
 
 
 def _analysis(design: ControllerDesign, dt: float | None = None) -> dict:
-    """Margins of every loop (pitch with the outer loops open as in the paper; speed and altitude with
-    the others closed), closed-loop poles and step metrics of the linear design; with ``dt`` the
-    delay margins are reduced by the half-step delay of sampling and holding at dt."""
+    """:func:`analysis` without its warning filter."""
     import control as ct
 
     out = {"design": design.to_dict()}

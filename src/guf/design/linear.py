@@ -49,6 +49,9 @@ class Trim:
 def trim(lm: LongitudinalModel, speed: float, x0=None) -> Trim:
     """Solve for theta, phi, f with x_dot = speed, z_dot = 0, theta_dot = 0 and zero accelerations.
 
+    speed: forward speed in the world frame (mm/ms = m/s); x0: optional initial guess (theta (rad),
+    phi (rad), f (1/ms)). Returns the :class:`Trim` (angles rad, frequency 1/ms, residual dx/dt).
+
     Raises EnvelopeError for a speed outside SPEED_RANGE and NoTrimError when no
     trim exists within the actuation limits.
     """
@@ -104,6 +107,14 @@ def null_direction(B: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Linearisation:
+    """The design model linearised about a trim (paper eq. 11): d/dt dx = A dx + B du.
+
+    trim: the operating point (X*, U*); A (4,4) in 1/ms and B (4,2) in state units per input unit per ms,
+    with states dx = (x_dot, z_dot, theta, theta_dot) - X* (mm/ms, mm/ms, rad, rad/ms; world-frame
+    velocities, theta positive nose down) and inputs du = (phi, f) - U* (rad, 1/ms = kHz); d (2,): the
+    unit input direction with B[0] @ d = 0 (:func:`null_direction`), along which v drives the pitch loop.
+    """
+
     trim: Trim
     A: np.ndarray
     B: np.ndarray
@@ -111,16 +122,21 @@ class Linearisation:
 
     @property
     def eigenvalues(self) -> np.ndarray:
+        """(4,) complex eigenvalues of A (1/ms)."""
         return np.linalg.eigvals(self.A)
 
     def statespace(self):
+        """The linear model as a python-control StateSpace, time in ms: inputs (phi, f) deviations (rad,
+        1/ms), states and outputs (C = I, D = 0) the deviations of (x_dot, z_dot, theta, theta_dot)
+        (mm/ms, mm/ms, rad, rad/ms)."""
         import control as ct
 
         return ct.ss(self.A, self.B, np.eye(4), np.zeros((4, 2)), states=list(STATES), inputs=list(INPUTS),
                      outputs=list(STATES), name="longitudinal_linear")
 
     def H_v_theta(self):
-        """SISO state space from the null-direction input v to theta (paper's H_v_theta)."""
+        """SISO state space from the null-direction input v ((phi, f) deviation = d v) to theta (rad), time
+        in ms (the paper's H_v_theta)."""
         import control as ct
 
         return ct.ss(self.A, (self.B @ self.d).reshape(4, 1), np.array([[0.0, 0.0, 1.0, 0.0]]), [[0.0]],
@@ -154,6 +170,9 @@ class Linearisation:
 
 
 def linearisation_at(lm: LongitudinalModel, speed: float) -> Linearisation:
+    """Trim the design model ``lm`` at forward speed ``speed`` (mm/ms = m/s, world frame, level flight)
+    and linearise it there by central differences: (A, B, d) of paper eq. 11 (see :class:`Linearisation`
+    for shapes and units). EnvelopeError for a speed outside SPEED_RANGE, NoTrimError if no trim exists."""
     op = trim(lm, speed)
     A, B = linearise(lm, op)
     return Linearisation(op, A, B, null_direction(B))
@@ -183,6 +202,9 @@ class Envelope:
 
 
 def envelope(lm: LongitudinalModel, speeds=None) -> Envelope:
+    """Trim ``lm`` at every forward speed of ``speeds`` ((n,), mm/ms = m/s, ascending; default 0 to 0.5 in
+    11 steps), each trim started from the previous one, and fit the feedforward of paper eqs. 15-16:
+    phi*(v) (rad) and theta*(v) (rad) linear, f*(v) (1/ms) quadratic in v (numpy.polyfit order)."""
     speeds = np.linspace(0.0, 0.5, 11) if speeds is None else np.asarray(speeds, float)
     trims = []
     guess = None

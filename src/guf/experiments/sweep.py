@@ -153,6 +153,9 @@ def _flatten_overrides(d: dict, prefix: str = "") -> dict:
 
 
 def load_spec(path) -> tuple[SweepSpec, Path]:
+    """Read and validate a sweep file (TOML): returns (the :class:`SweepSpec`, the file's folder, against
+    which its relative ``base`` config path is resolved). SweepError for a missing file, bad TOML or an
+    unknown or invalid key. Values in the file carry their units in their names (speed_m_s, ...)."""
     path = Path(path)
     if not path.is_file():
         raise SweepError(f"no sweep file {str(path)!r}")
@@ -314,6 +317,11 @@ def run_sweep(spec: SweepSpec, out, folder: Path | None = None, workers: int = 2
               log=print, shared_fs: bool = True) -> SweepResult:
     """Run (or finish) a sweep into ``out``; returns what was computed, reused and lost, and the combined dataset.
 
+    spec: the :class:`SweepSpec` (from :func:`load_spec`); out: the output folder (runs/<key>.nc, sweep.nc,
+    sweep.png; runs already there are reused); folder: where the spec's relative ``base`` path is resolved;
+    workers: local Dask worker processes (threads_per_worker threads each), or ``scheduler``: the address of
+    an existing Dask scheduler (tcp://host:port); runner: "module:function" that runs one config (JSON text)
+    into a dataset; log: called with progress messages.
     shared_fs: workers write their result files (atomically) into out/runs themselves, which needs OUT on a
     filesystem they share with the driver (always true for the local cluster); False sends each dataset back to
     the driver, which writes it."""

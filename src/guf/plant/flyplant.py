@@ -271,7 +271,12 @@ def plant_params(model: FlyModel, gravity: bool = True, aerodynamics: bool = Tru
 
 @dataclass
 class PlantState:
-    """Where the simulation is: body state y (13,), time t (ms), wing phase (cycles), ramp clock (ms)."""
+    """Where the simulation is: body state y (13,), time t (ms), wing phase (cycles).
+
+    y = [p_W (3) body CG position in W (mm), q_WB (4) scalar-first attitude quaternion, v_W (3) body CG
+    velocity in W (mm/ms), omega_B (3) body angular velocity in B (rad/ms)]; t is also the clock of the
+    start-up ramp (ms since flapping began).
+    """
 
     y: np.ndarray
     t: float = 0.0
@@ -283,7 +288,12 @@ class PlantState:
 
 def initial_state(position_mm=(0.0, 0.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0), pitch: float = 0.0,
                   omega_B=(0.0, 0.0, 0.0), q_WB=None) -> PlantState:
-    """A body state at rest or moving; pitch in rad (positive nose down) unless q_WB is given."""
+    """A body state at rest or moving, at t = 0 and wing phase 0.
+
+    position_mm: (3,) body CG in W (mm); velocity_m_s: (3,) body CG velocity in W (m/s = mm/ms);
+    pitch: rad (positive nose down), used unless q_WB ((4,) scalar-first quaternion of R_WB,
+    normalised here) is given; omega_B: (3,) body angular velocity in B (rad/ms).
+    """
     from guf.conventions import quat_from_pitch
 
     q = np.asarray(q_WB, float) if q_WB is not None else quat_from_pitch(pitch)
@@ -319,6 +329,11 @@ class FlyPlant:
     """The flapping fly as a plant: parameters and integrator settings, no state.
 
     ``step`` advances a :class:`PlantState` under a held wing command.
+    ``model``: the :class:`~guf.plant.model.FlyModel`; ``longitudinal``: hold the
+    fly in the world x-z plane (only x, z and pitch move); ``steps_per_beat``:
+    integration steps per wingbeat (dt = 1 / (steps_per_beat f), ms);
+    ``method``: "rk4", "rk2" or "euler"; ``gravity``, ``aerodynamics``: switch
+    either off (for checks).
     ``ramp``: apply fmech's start-up ramp from t = 0 (otherwise the wings flap
     steadily from the first step). ``wind``: the air's motion
     (:class:`guf.plant.disturbances.Wind`: steady wind, gusts, turbulence), felt by

@@ -107,6 +107,10 @@ def hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> Hov
     least squares within the actuation limits of f and phi; the trim is
     accepted when the net force is at most 1 % of the weight and the moment
     at most 1e-3 of W*L (L = wing length).
+
+    model: the :class:`~guf.plant.model.FlyModel`; n_phase: wing phases per
+    average; x0: initial guess (f (1/ms), phi (rad), theta (rad, positive nose
+    down)). Returns a :class:`HoverTrim` (``found`` says whether it was accepted).
     """
     W = model.weight
     L = model.morphology.wing.length

@@ -140,7 +140,10 @@ class WingCommand:
 
     The paper's two inputs are ``mean_stroke`` (u1, phi) and ``frequency``
     (u2, f). Construct from edge units with :meth:`from_edge`. Every field is
-    checked against :data:`COMMAND_LIMITS` on construction.
+    checked against :data:`COMMAND_LIMITS` on construction (which also says
+    what each mode does): frequency (1/ms = kHz); mean_stroke (rad, positive
+    backwards); amplitude, amplitude_asym (1, stroke scale factors); stroke_plane
+    (rad, positive front down); roll (rad); rotation_offset (rad).
     """
 
     frequency: float = 0.200

@@ -26,7 +26,12 @@ from guf.plant.morphology import Morphology, as_dict
 
 @dataclass(frozen=True)
 class FlyModel:
-    """Parameters of the whole fly. Build variants with ``dataclasses.replace``."""
+    """Parameters of the whole fly (no state). Build variants with ``dataclasses.replace``.
+
+    morphology: body, wings and air (:class:`~guf.plant.morphology.Morphology`; mg, mm, ms, rad);
+    kinematics: the wings' baseline Fourier motion and start-up ramp (:class:`~guf.plant.kinematics.Kinematics`);
+    aero: the blade-element aerodynamics, strips and coefficient set (:class:`~guf.plant.aero.Aero`).
+    """
 
     morphology: Morphology = field(default_factory=Morphology)
     kinematics: Kinematics = field(default_factory=Kinematics)
@@ -192,13 +197,14 @@ def body_frame_velocity(R_WB: np.ndarray, v_W: np.ndarray, wind_W: np.ndarray | 
 def averaged_wrench(model: FlyModel, command: WingCommand, v_W=(0.0, 0.0, 0.0), theta: float = 0.0,
                     omega_B=(0.0, 0.0, 0.0), q_WB: np.ndarray | None = None, n_phase: int = 200,
                     gravity: bool = True) -> AveragedWrench:
-    """Wingbeat-averaged wrench at a fixed body state (steady flapping, no ramp).
+    """Wingbeat-averaged wrench on ``model`` at a fixed body state (steady flapping, no ramp) under ``command``.
 
-    v_W: body velocity in the world frame (mm/ms); theta: pitch (rad, positive
-    nose down), used when ``q_WB`` (scalar-first attitude quaternion) is not
-    given; omega_B: body angular velocity in B (rad/ms). The average is the
+    v_W: (3,) body velocity in the world frame (mm/ms); theta: pitch (rad, positive
+    nose down), used when ``q_WB`` ((4,) scalar-first attitude quaternion of R_WB) is not
+    given; omega_B: (3,) body angular velocity in B (rad/ms). The average is the
     mean over ``n_phase`` equally spaced wing phases, spectrally accurate for
-    the periodic integrand.
+    the periodic integrand. ``gravity=False`` leaves the weight out. Returns an
+    :class:`AveragedWrench` (forces mN, moments uN*m about the body CG, per part, in B and W).
     """
     R_WB = quat_to_matrix(np.asarray(q_WB, float)) if q_WB is not None else rot_y(theta)
     v_B = body_frame_velocity(R_WB, v_W)

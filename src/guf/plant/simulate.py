@@ -69,7 +69,10 @@ def records_to_dataset(rec: np.ndarray, commands: np.ndarray, attrs: dict) -> xr
 
 def fly(plant: FlyPlant, command: WingCommand, duration_ms: float, state: PlantState | None = None,
         progress: bool = True, chunk_ms: float = 5.0) -> xr.Dataset:
-    """Open-loop flight for ``duration_ms`` under a held ``command``.
+    """Open-loop flight of ``plant`` for ``duration_ms`` (ms) under a held ``command`` (a WingCommand),
+    from ``state`` (a PlantState, advanced in place; default :func:`~guf.plant.flyplant.initial_state`,
+    at rest). ``progress``: a progress bar for long runs; ``chunk_ms``: simulated time per call of
+    the compiled integrator.
 
     Returns a Dataset of the state and forces at every integration step (and
     the final state). If the run diverges, it stops there and the Dataset's

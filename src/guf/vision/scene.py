@@ -417,7 +417,13 @@ SCENES = {"corridor": corridor, "floor": floor, "walls": walls, "arena": arena, 
 
 
 def make_scene(name: str, **params) -> Scene:
-    """A scene from the registry by name, with keyword parameters of its builder."""
+    """A scene from the registry by name, with keyword parameters of its builder.
+
+    name: one of :data:`SCENES` ("corridor", "floor", "walls", "arena", "noise-corridor"); params: that
+    builder's keywords, lengths in mm (``width_mm``, ``wavelength_mm``, ...), angles in deg, luminances
+    and contrasts dimensionless. The scene lives in the world frame W (floor at z = 0, corridor along
+    +x). UnknownSceneError for an unknown name, SceneError for bad parameters.
+    """
     try:
         build = SCENES[name]
     except KeyError:
