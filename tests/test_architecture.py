@@ -153,10 +153,11 @@ def layer(mod: str) -> str | None:
     return None
 
 
-def find_cycles(edges: list[Edge]) -> list[list[str]]:
+def find_cycles(edges: list[Edge]) -> list[tuple[list[str], list[str]]]:
     """One cycle (``[a, b, ..., a]``) through every strongly connected component of the import graph
     that has more than one module or a module importing itself (Tarjan's algorithm, then a shortest
-    cycle through the component's first module by breadth-first search inside the component)."""
+    cycle through the component's first module by breadth-first search inside the component), with
+    the component's modules: a list of (cycle, members)."""
     graph: dict[str, set[str]] = {}
     for e in edges:
         graph.setdefault(e.src, set()).add(e.dst)
@@ -218,7 +219,7 @@ def find_cycles(edges: list[Edge]) -> list[list[str]]:
         path = [end]
         while path[-1] != start:
             path.append(parent[path[-1]])
-        cycles.append([start] + path[::-1][1:] + [start] if len(path) > 1 else [start, start])
+        cycles.append(([start] + path[::-1][1:] + [start] if len(path) > 1 else [start, start], comp))
     return cycles
 
 
@@ -232,7 +233,8 @@ def check(root: Path, package: str = "guf", ignore: frozenset[str] = frozenset()
     for e in edges:
         where.setdefault((e.src, e.dst), f"{e.path}:{e.line}")
     cycles = [" -> ".join(c) + "   (" + ", ".join(where[(a, b)] for a, b in zip(c, c[1:])) + ")"
-              for c in find_cycles(edges)]
+              + (f"; tangle of {len(comp)} modules: {', '.join(comp)}" if len(comp) > len(set(c)) else "")
+              for c, comp in find_cycles(edges)]
     priv = [f"{p.path}:{p.line}: {p.src} imports private {p.dst}.{p.name}" for p in private]
     layers = []
     for m in sorted(modules):
@@ -327,6 +329,13 @@ def test_checker_longer_cycle_and_self_import(tmp_path):
         "guf/plant/y.py": "from guf.plant.z import thing\n",
         "guf/plant/z.py": "thing = 1\nfrom guf.plant import x\n",
         "guf/plant/w.py": "import guf.plant.w\n",
+        # a tangle: a <-> b <-> c (one report, naming all three)
+        "guf/plant/a.py": "from guf.plant import b\n",
+        "guf/plant/b.py": "import guf.plant.a\nimport guf.plant.c\n",
+        "guf/plant/c.py": "from . import b\n",
     })
-    cycles = sorted(c.split("   ")[0] for c in check(tmp_path)["cycles"])
-    assert cycles == ["guf.plant.w -> guf.plant.w", "guf.plant.x -> guf.plant.y -> guf.plant.z -> guf.plant.x"]
+    cycles = sorted(check(tmp_path)["cycles"])
+    assert [c.split("   ")[0] for c in cycles] == ["guf.plant.a -> guf.plant.b -> guf.plant.a",
+                                                   "guf.plant.w -> guf.plant.w",
+                                                   "guf.plant.x -> guf.plant.y -> guf.plant.z -> guf.plant.x"]
+    assert cycles[0].endswith("; tangle of 3 modules: guf.plant.a, guf.plant.b, guf.plant.c")
