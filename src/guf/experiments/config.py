@@ -326,7 +326,10 @@ class AnalysisConfig(_Section):
 
 
 class ExperimentConfig(_Section):
-    """One closed-loop run. The defaults are the paper's experiment."""
+    """One closed-loop run, frozen and validated. The defaults are the paper's experiment (the preset
+    'paper'). Sections: plant, scene, eye, sensors, controller, reference, disturbances, analysis; top
+    level: name, duration_ms (simulated time, ms), seed (every random draw). Units are in the field names
+    (_ms, _mm, _m_s, _deg, _hz, _rad_ms)."""
 
     name: str = "paper"
     duration_ms: Finite = Field(5000.0, gt=0.0, le=600000.0)
@@ -410,6 +413,7 @@ def validate(data: dict, source: str = "config") -> ExperimentConfig:
 
 
 def loads(text: str, source: str = "config") -> ExperimentConfig:
+    """An ExperimentConfig from TOML text (ConfigError naming ``source`` and the field when it is not one)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -418,6 +422,9 @@ def loads(text: str, source: str = "config") -> ExperimentConfig:
 
 
 def load(path) -> ExperimentConfig:
+    """Read and validate an experiment config file (TOML; values carry their units in their names:
+    duration_ms, speed_m_s, ...): the ExperimentConfig with every default filled in. ConfigError for a
+    missing file, bad TOML or an invalid field (naming the file and the field)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"no config file {str(path)!r}")
