@@ -32,18 +32,11 @@ LAYER_OF = {
     "guf.design": "design",
     "guf.vision": "vision",
     "guf.loop": "loop",
-    # The closed loop before guf/loop/ replaces it (the lead's rewrite removes these two modules).
-    "guf.closedloop": "loop",
-    "guf.loopkernel": "loop",
     "guf.experiments": "experiments",
     "guf.cli": "cli",
     "guf.__main__": "top",
 }
 TOP_PACKAGE_LAYER = "top"  # guf/__init__.py itself
-
-# Files being rewritten elsewhere at the moment (the closed loop, the experiment runner, the renderer):
-# their violations are tolerated by test_no_violations_outside_files_under_rewrite only. Remove a module
-# from here once its rewrite lands; the strict tests above it already check the whole tree.
 
 
 @dataclass(frozen=True)
