@@ -72,3 +72,25 @@ def atomic_savefig(path, fig, **kw) -> Path:
         fig.savefig(tmp, format=suffix.lstrip("."), **kw)
 
     return atomic(path, w)
+
+
+def cached_pickle(folder: str, key: str, compute):
+    """``compute()``'s value, kept in ``cache_dir() / folder / (key + ".pkl")``: read from there when the file
+    is there and whole, else computed and written atomically (a missing, damaged or stale file is replaced).
+    ``key`` must change whenever the value would (a hash of everything it depends on)."""
+    import pickle
+
+    path = cache_dir() / folder / f"{key}.pkl"
+    try:
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    except Exception:  # noqa: BLE001 - missing, unreadable, damaged or from an older guf: compute it again
+        pass
+    value = compute()
+
+    def w(tmp):
+        with open(tmp, "wb") as fh:
+            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+
+    atomic(path, w)
+    return value

@@ -73,13 +73,11 @@ def design_of(preset: str):
     computed by, so any change to either designs afresh."""
     import hashlib
     import inspect
-    import os
-    import pickle
 
     from guf.design import averaged, controller, linear
     from guf.design.averaged import LongitudinalModel
     from guf.design.controller import design_from_model, paper_preset
-    from guf.io import cache_dir
+    from guf.io import cached_pickle
 
     if preset not in ("guf", "paper"):
         raise GufError(f"unknown controller preset {preset!r}; choose guf or paper")
@@ -87,20 +85,8 @@ def design_of(preset: str):
     h = hashlib.sha256(f"{preset}|{lm.fit.key}|{__version__}".encode())
     for mod in (averaged, controller, linear):
         h.update(inspect.getsource(mod).encode())
-    path = cache_dir() / f"design_{preset}_{h.hexdigest()[:16]}.pkl"
-    if path.exists():
-        try:
-            with open(path, "rb") as fh:
-                return pickle.load(fh)
-        except Exception:  # noqa: BLE001 - an unreadable or stale entry: design again and replace it
-            pass
-    d = paper_preset() if preset == "paper" else design_from_model(lm)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        pickle.dump(d, fh)
-    os.replace(tmp, path)
-    return d
+    return cached_pickle("designs", f"design_{preset}_{h.hexdigest()[:16]}",
+                         lambda: paper_preset() if preset == "paper" else design_from_model(lm))
 
 
 def design_for(cfg: ExperimentConfig):
@@ -162,13 +148,22 @@ def make_vision_sensor(eye, scene, emd, set_point_m_s: float, dt_ms: float, head
     from guf.vision import calibrate as cal
     from guf.vision.filters import fit_response
 
+    import hashlib
+    import inspect
+
+    from guf.io import cached_pickle
+    from guf.vision import filters
+
     mx, mz, fit_x, fit_z, sweep = cal.cached(eye, scene, emd, render_method)
     if set_point_m_s > fit_x.v_max:
         raise EnvelopeError(f"{field}={set_point_m_s:g} is beyond the visual estimate's monotonic range in scene "
                             f"{scene.name!r} ({fit_x.v_max:.3f} m/s): the EMDs would saturate and the estimate "
                             "could not tell faster from slower")
-    fit_x = fit_response(np.array(sweep["speed_m_s"]), np.array(sweep["filter_output"]),
-                         operating_point=max(set_point_m_s, 0.05))
+    v, out = np.array(sweep["speed_m_s"], float), np.array(sweep["filter_output"], float)
+    op = max(set_point_m_s, 0.05)
+    key = hashlib.sha256(v.tobytes() + out.tobytes() + np.float64(op).tobytes()
+                         + inspect.getsource(filters).encode()).hexdigest()[:20]
+    fit_x = cached_pickle("vision_fits", f"eq18_{key}", lambda: fit_response(v, out, operating_point=op))
     return VisionSensor(eye, scene, (mx, mz, fit_x, fit_z), emd_params=emd, dt_ms=dt_ms, head=head,
                         forward_lowpass_ms=forward_lowpass_ms, render_method=render_method)
 
