@@ -84,13 +84,13 @@ class MatchedFilter:
         return np.asarray(eps) @ self.m
 
     def save(self, path) -> None:
-        from guf.io import _atomic
+        from guf.io import atomic
 
         def w(tmp):
             with open(tmp, "wb") as fh:
                 np.savez(fh, m=self.m, axis=self.axis, meta=json.dumps(self.meta, default=float))
 
-        _atomic(Path(path), w)
+        atomic(Path(path), w)
 
     @classmethod
     def load(cls, path) -> "MatchedFilter":

@@ -376,14 +376,14 @@ class CorridorTable:
     def _compute_and_store(self, k: int, m: int, f: Path) -> np.ndarray:
         a = self.compute_node(k, m)
         self.built += 1
-        from guf.io import _atomic
+        from guf.io import atomic
 
         def w(tmp):
             with open(tmp, "wb") as fh:
                 np.save(fh, a)
 
         try:
-            _atomic(f, w)
+            atomic(f, w)
         except OSError:
             pass  # a read-only cache still renders
         return a
