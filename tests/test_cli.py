@@ -71,3 +71,35 @@ def test_console_script_entry_point():
                        text=True)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "frequency_hz" in p.stderr
+
+
+HEAVY = ("numpy", "numba", "scipy", "xarray", "matplotlib", "control", "dask", "pandas")
+
+
+@pytest.mark.parametrize("args", [["--help"], ["fly", "--help"], ["forces", "--help"], ["run", "--help"],
+                                  ["eye", "--help"], ["eye", "render", "--help"], ["vision", "--help"]])
+def test_help_imports_no_numerics(args):
+    """Help pages are only click: no numpy, numba, xarray, matplotlib ... (what is imported, not how fast)."""
+    code = ("import sys\nfrom guf.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    assert e.code in (0, None), e.code\n"
+            f"heavy = sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r}))\n"
+            "print('HEAVY=' + ','.join(heavy))")
+    p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "Usage:" in p.stdout
+    assert p.stdout.strip().splitlines()[-1] == "HEAVY=", p.stdout.strip().splitlines()[-1]
+
+
+def test_fly_hover_from_the_trim_cache(tmp_path, capsys, monkeypatch):
+    """guf fly --hover solves the trim once: the second run reads it from the cache, and writes the same file."""
+    import glob
+
+    monkeypatch.setenv("GUF_CACHE_DIR", str(tmp_path / "cache"))
+    outs = []
+    for k in range(2):
+        code, out, _ = run(["fly", "--hover", "--duration-ms", "5", "--no-progress", "--out", str(tmp_path / f"r{k}")],
+                           capsys)
+        assert code == 0 and out.startswith("completed"), out
+        assert len(glob.glob(str(tmp_path / "cache" / "hover_trim_*.json"))) == 1
+        outs.append((tmp_path / f"r{k}" / "trajectory.nc").read_bytes())
+    assert outs[0] == outs[1]

@@ -8,7 +8,7 @@ import pytest
 
 from guf.plant.aero import Aero
 from guf.errors import EnvelopeError
-from guf.plant.forces import force_report, hover_trim
+from guf.plant.forces import cached_hover_trim, force_report, hover_trim, hover_trim_key
 from guf.plant.kinematics import WingCommand
 from guf.plant.model import FlyModel, averaged_wrench
 from guf.plant.morphology import Body, Morphology
@@ -73,3 +73,45 @@ def test_force_report_parts_add_up_and_frames_agree():
 def test_force_report_rejects_states_outside_envelope(kw):
     with pytest.raises(EnvelopeError, match=list(kw)[0]):
         force_report(FlyModel(), WingCommand(), **kw)
+
+
+def _same_trim(a, b):
+    assert (a.found, a.frequency, a.mean_stroke, a.pitch, a.message) == (b.found, b.frequency, b.mean_stroke, b.pitch,
+                                                                        b.message)
+    assert a.force_residual_W.tobytes() == b.force_residual_W.tobytes()
+    assert a.moment_residual.tobytes() == b.moment_residual.tobytes()
+
+
+def test_cached_hover_trim_is_the_trim_bit_for_bit_and_survives_a_damaged_entry(tmp_path, monkeypatch):
+    monkeypatch.setenv("GUF_CACHE_DIR", str(tmp_path))
+    model = FlyModel()
+    fresh = hover_trim(model)
+    first = cached_hover_trim(model)  # solves and writes the entry
+    path = tmp_path / f"hover_trim_{hover_trim_key(model)}.json"
+    assert path.is_file()
+    _same_trim(first, fresh)
+    _same_trim(cached_hover_trim(model), fresh)  # read back from the entry
+    for damage in ("{not json", '{"found": true}', '{"found": 1, "frequency": 0.2, "mean_stroke": 0, "pitch": 0, '
+                   '"force_residual_W": [0, 0], "moment_residual": [0, 0, 0], "message": "x"}', ""):
+        path.write_text(damage)
+        _same_trim(cached_hover_trim(model), fresh)  # solved again ...
+        _same_trim(cached_hover_trim(model), fresh)  # ... and the entry replaced by a good one
+    assert path.read_text().startswith("{") and '"found": true' in path.read_text()
+
+
+def test_hover_trim_key_follows_the_model_and_the_solver_inputs():
+    m = FlyModel()
+    k = hover_trim_key(m)
+    assert k == hover_trim_key(FlyModel())
+    assert len({k, hover_trim_key(m, n_phase=100), hover_trim_key(m, x0=(0.22, 0.0, 0.0)),
+                hover_trim_key(FlyModel(aero=Aero(coefficients="dickinson1999"))),
+                hover_trim_key(FlyModel(aero=Aero(n_strips=10)))}) == 5
+
+
+def test_cached_no_trim_keeps_its_message(tmp_path, monkeypatch):
+    monkeypatch.setenv("GUF_CACHE_DIR", str(tmp_path))
+    heavy = FlyModel(morphology=Morphology(body=Body(mass=3 * 0.93148)))
+    a = cached_hover_trim(heavy)
+    b = cached_hover_trim(heavy)
+    assert not b.found and "frequency at its limit" in b.message
+    _same_trim(a, b)

@@ -1,12 +1,10 @@
-"""Figures in a paper-ready style (matplotlib, Agg backend, vector-friendly)."""
+"""Figures in a paper-ready style (matplotlib, Agg backend, vector-friendly).
+
+matplotlib is imported by the first figure drawn, not with this module (it costs 0.4 s of start-up)."""
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 STYLE = {
     "figure.dpi": 150,
@@ -25,18 +23,38 @@ STYLE = {
 }
 
 
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def figure(nrows=1, ncols=1, width=6.5, height=None, **kw):
+    """A figure of ``nrows`` x ``ncols`` axes (always a 2-D array) in guf's style; width and height in inches
+    (height default: 2 in a row + 0.6)."""
+    plt = _pyplot()
     plt.rcParams.update(STYLE)
     height = height if height is not None else 2.0 * nrows + 0.6
     return plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False, **kw)
 
 
 def save(fig, path) -> None:
+    """Lay ``fig`` out tightly, write it to ``path`` whole or not at all (format from the suffix), close it.
+
+    The tight layout is applied once, as ``Figure.tight_layout`` does, but without leaving a layout engine on
+    the figure: ``savefig`` would otherwise draw the whole figure an extra time before drawing it to the file
+    (the same pixels; 0.1 s for a 4-panel figure)."""
+    from matplotlib.layout_engine import TightLayoutEngine
+
     from guf.io import atomic_savefig
 
-    fig.tight_layout()
+    TightLayoutEngine().execute(fig)
     atomic_savefig(path, fig)
-    plt.close(fig)
+    _pyplot().close(fig)
 
 
 def plot_wingbeat(phase, angles_deg, forces, weight, path, title=""):

@@ -55,12 +55,12 @@ def _model(coefficients: str, strips: int, rotational: float = 0.75, added_mass:
 def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_deg, coefficients, strips, phases,
            added_mass, hover, as_json):
     """Wingbeat-averaged force and moment on the fly (left wing, right wing, body), or the hover trim."""
-    from guf.plant.forces import force_report, hover_trim
+    from guf.plant.forces import cached_hover_trim, force_report
     from guf.plant.kinematics import WingCommand
 
     model = _model(coefficients, strips, added_mass=added_mass)
     if hover:
-        trim = hover_trim(model, n_phase=phases)
+        trim = cached_hover_trim(model, n_phase=phases)
         d = trim.to_dict()
         out = {"guf_version": __version__, "coefficients": coefficients, "hover_trim": d,
                "weight": model.weight, "units": {"weight": "mN", "force": "mN", "moment": "uN*m",
@@ -112,7 +112,7 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     import math
 
     from guf.errors import EnvelopeError
-    from guf.plant.forces import check_state, hover_trim
+    from guf.plant.forces import cached_hover_trim, check_state
     from guf.io import atomic_write_netcdf
     from guf.plant.kinematics import WingCommand
     from guf.plant.flyplant import FlyPlant, initial_state
@@ -124,7 +124,7 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     check_state(speed_m_s, 0.0, pitch_deg)
     model = _model(coefficients, 20)
     if hover:
-        trim = hover_trim(model)
+        trim = cached_hover_trim(model)
         if not trim.found:
             raise GufError(trim.message)
         cmd, pitch, ramp = trim.command, trim.pitch, False

@@ -4,16 +4,18 @@
 edge units and returns a JSON-ready dict. ``hover_trim`` solves for the
 wingbeat frequency, mean stroke angle and body pitch at which the
 wingbeat-averaged net force (gravity included) and pitching moment of the full
-model vanish at zero body velocity, within the actuation limits.
+model vanish at zero body velocity, within the actuation limits;
+``cached_hover_trim`` keeps that solution in ``guf.io.cache_dir()``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from guf._version import __version__
 from guf.conventions import UNITS, deg_to_rad, khz_to_hz, rad_to_deg
@@ -28,6 +30,8 @@ MAX_PITCH_DEG = 90.0
 PITCH_BOUND = math.radians(60.0)
 #: force residual accepted as a trim, fraction of the weight
 TRIM_FORCE_TOL = 0.01
+#: settings of the hover trim's bounded least squares (scipy.optimize.least_squares keywords)
+TRIM_SOLVER = {"x_scale": [0.01, 0.1, 0.1], "xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12}
 
 
 def check_state(speed_m_s: float, vertical_speed_m_s: float, pitch_deg: float) -> None:
@@ -108,6 +112,8 @@ def hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> Hov
     accepted when the net force is at most 1 % of the weight and the moment
     at most 1e-3 of W*L (L = wing length).
     """
+    from scipy.optimize import least_squares
+
     W = model.weight
     L = model.morphology.wing.length
 
@@ -119,7 +125,7 @@ def hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> Hov
     lo = [COMMAND_LIMITS["frequency"][0], COMMAND_LIMITS["mean_stroke"][0], -PITCH_BOUND]
     hi = [COMMAND_LIMITS["frequency"][1], COMMAND_LIMITS["mean_stroke"][1], PITCH_BOUND]
     x0 = np.clip(np.asarray(x0, float), lo, hi)
-    sol = least_squares(res, x0, bounds=(lo, hi), x_scale=[0.01, 0.1, 0.1], xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    sol = least_squares(res, x0, bounds=(lo, hi), **TRIM_SOLVER)
     f, phi, th = sol.x
     w = averaged_wrench(model, WingCommand(frequency=f, mean_stroke=phi), theta=th, n_phase=n_phase)
     Fr = w.force_net_W / W
@@ -132,3 +138,65 @@ def hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> Hov
         msg = ("no hover trim exists within the actuation limits: the best attempt leaves a net force of "
                f"{np.linalg.norm(Fr) * 100:.2f} % of the weight" + (f" with {', '.join(at)} at its limit" if at else ""))
     return HoverTrim(found, float(f), float(phi), float(th), Fr, Mr, msg)
+
+
+def _trim_modules():
+    """The modules whose source decides the hover trim (their text is part of the cache key)."""
+    from guf import conventions
+    from guf.plant import aero, dynamics, forces, kinematics, model, morphology
+
+    return (forces, model, aero, kinematics, morphology, dynamics, conventions)
+
+
+def hover_trim_key(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> str:
+    """Identity of a hover trim (24 hex digits): a hash of the model's parameters, ``n_phase``, the start
+    point, the solver's settings, bounds and acceptance tolerance, the source of the modules that
+    compute it and the versions of guf, numpy and scipy."""
+    import inspect
+
+    import scipy  # already imported with numba; only its version is read
+
+    h = hashlib.sha256(json.dumps({
+        "model": model.config(), "n_phase": int(n_phase), "x0": [float(v) for v in x0], "solver": TRIM_SOLVER,
+        "limits": {k: list(COMMAND_LIMITS[k]) for k in ("frequency", "mean_stroke")},
+        "pitch_bound": PITCH_BOUND, "force_tol": TRIM_FORCE_TOL,
+        "versions": [__version__, np.__version__, scipy.__version__],
+    }, sort_keys=True, default=float).encode())
+    for mod in _trim_modules():
+        h.update(inspect.getsource(mod).encode())
+    return h.hexdigest()[:24]
+
+
+def _trim_from_json(d: dict) -> HoverTrim:
+    """A HoverTrim from its cache entry; ValueError when the entry is not one."""
+    fr = np.array(d["force_residual_W"], dtype=float)
+    mr = np.array(d["moment_residual"], dtype=float)
+    if not (isinstance(d["found"], bool) and isinstance(d["message"], str) and fr.shape == (3,) and mr.shape == (3,)):
+        raise ValueError("not a hover-trim cache entry")
+    return HoverTrim(d["found"], float(d["frequency"]), float(d["mean_stroke"]), float(d["pitch"]), fr, mr,
+                     d["message"])
+
+
+def cached_hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0), use_cache: bool = True) -> HoverTrim:
+    """:func:`hover_trim`, solved once and kept in ``guf.io.cache_dir()`` as ``hover_trim_<key>.json``
+    (key: :func:`hover_trim_key`). The entry stores every float exactly (JSON round-trips float64), so a
+    cached trim equals a fresh one bit for bit; an unreadable or damaged entry is solved again and replaced."""
+    from guf.io import atomic_write_text, cache_dir
+
+    if not use_cache:
+        return hover_trim(model, n_phase=n_phase, x0=x0)
+    path = cache_dir() / f"hover_trim_{hover_trim_key(model, n_phase, x0)}.json"
+    try:
+        return _trim_from_json(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # missing, or damaged: solve it and write the entry anew
+    trim = hover_trim(model, n_phase=n_phase, x0=x0)
+    entry = {"found": trim.found, "frequency": trim.frequency, "mean_stroke": trim.mean_stroke, "pitch": trim.pitch,
+             "force_residual_W": trim.force_residual_W.tolist(), "moment_residual": trim.moment_residual.tolist(),
+             "message": trim.message, "units": "frequency 1/ms, angles rad, force residual / weight, moment "
+             + UNITS["moment"], "guf_version": __version__}
+    try:
+        atomic_write_text(path, json.dumps(entry, indent=2))
+    except OSError:
+        pass  # a read-only cache folder: the trim is still right, only not kept
+    return trim

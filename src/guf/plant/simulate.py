@@ -1,14 +1,16 @@
-"""Open-loop flight: the flapping fly under a held wing command, as an xarray Dataset."""
+"""Open-loop flight: the flapping fly under a held wing command, as an xarray Dataset.
+
+xarray and tqdm are imported when a run needs them (not with this module): a short command pays for
+neither unless it builds a Dataset or shows progress."""
 
 from __future__ import annotations
 
 import json
 import math
 from dataclasses import asdict
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
-from tqdm.auto import tqdm
 
 from guf._version import __version__
 from guf.conventions import UNITS
@@ -16,12 +18,17 @@ from guf.plant.kinematics import COMMAND_FIELDS, WingCommand
 from guf.plant.flyplant import (REC_ANG, REC_F, REC_PHASE, REC_SIZE, REC_T, REC_Y, STATUS, FlyPlant, PlantState, euler_zyx,
                        initial_state, record_row)
 
+if TYPE_CHECKING:
+    import xarray as xr
+
 JOINTS = ["stroke", "stroke_rate", "stroke_acc", "deviation", "deviation_rate", "deviation_acc", "rotation",
           "rotation_rate", "rotation_acc", "stroke_plane"]
 
 
 def records_to_dataset(rec: np.ndarray, commands: np.ndarray, attrs: dict) -> xr.Dataset:
     """Named, unit-carrying Dataset from plant records (n, REC_SIZE) and per-row commands (n, 7)."""
+    import xarray as xr
+
     t = rec[:, REC_T]
     y = rec[:, REC_Y:REC_Y + 13]
     F = rec[:, REC_F:REC_F + 18]
@@ -78,6 +85,8 @@ def fly(plant: FlyPlant, command: WingCommand, duration_ms: float, state: PlantS
     """
     if not (np.isfinite(duration_ms) and duration_ms > 0):
         raise ValueError(f"duration_ms must be a positive number, got {duration_ms!r}")
+    from tqdm.auto import tqdm
+
     state = initial_state() if state is None else state
     plant.check_state(state)
     dt = plant.dt(command.frequency)

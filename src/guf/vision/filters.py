@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import curve_fit
 
 from guf.errors import GufError
 from guf.vision.emd import EMDArray, EMDParams
