@@ -148,3 +148,30 @@ def test_cli_fly_writes_netcdf_with_units_and_config(tmp_path):
     for v in ("force_wing", "moment_wing", "force_body", "stroke", "command", "quaternion"):
         assert v in ds and "units" in ds[v].attrs
     ds.close()
+
+
+def test_the_array_writer_writes_fly_s_dataset_byte_for_byte(tmp_path, trim):
+    """guf fly writes its file without xarray: the same bytes as fly()'s Dataset.to_netcdf, read back identical."""
+    from guf.io import atomic_write_netcdf, atomic_write_netcdf_arrays
+    from guf.plant.simulate import fly_records, trajectory_variables
+
+    for longitudinal, ms in ((False, 12.0), (True, 7.0)):
+        plant = FlyPlant(model=MODEL, longitudinal=longitudinal, ramp=True)
+        ds = fly(plant, trim.command, ms, initial_state(pitch=trim.pitch), progress=False)
+        rec = fly_records(plant, trim.command, ms, initial_state(pitch=trim.pitch), progress=False)
+        atomic_write_netcdf(tmp_path / "xarray.nc", ds)
+        atomic_write_netcdf_arrays(tmp_path / "arrays.nc", *trajectory_variables(*rec))
+        assert (tmp_path / "arrays.nc").read_bytes() == (tmp_path / "xarray.nc").read_bytes()
+        with xr.open_dataset(tmp_path / "arrays.nc") as back:
+            assert back.load().identical(ds)
+
+
+def test_the_array_writer_refuses_what_it_would_not_write_as_xarray_does(tmp_path):
+    from guf.io import atomic_write_netcdf_arrays
+
+    with pytest.raises(TypeError, match="float64 and str"):
+        atomic_write_netcdf_arrays(tmp_path / "a.nc", {"n": (("i",), np.arange(3), {})}, {})
+    with pytest.raises(ValueError, match="dimension 'i' has length 4"):
+        atomic_write_netcdf_arrays(tmp_path / "a.nc", {"a": (("i",), np.zeros(3), {}), "b": (("i",), np.zeros(4), {})},
+                                   {})
+    assert not (tmp_path / "a.nc").exists()

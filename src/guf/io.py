@@ -65,6 +65,50 @@ def atomic_write_netcdf(path, ds) -> Path:
     return atomic(path, w)
 
 
+def atomic_write_netcdf_arrays(path, variables: dict, attrs: dict) -> Path:
+    """Write named numpy arrays to a netCDF4 file atomically, with the netCDF4 library alone.
+
+    ``variables``: ``{name: (dims, array, attrs)}`` in file order (a Dataset's data variables, then its
+    coordinates); arrays of float64 or of str only; ``attrs``: global attributes (str or numbers). The calls
+    are the ones ``xarray.Dataset(...).to_netcdf(path, engine="netcdf4")`` makes for such arrays, so the file
+    is the same byte for byte (floats get ``_FillValue`` NaN as xarray's CF encoding gives them, str arrays
+    become variable-length strings; tests compare the bytes). For short commands: it needs neither xarray
+    nor the dask that xarray imports to probe for dask arrays (0.5-1 s of start-up)."""
+    import netCDF4
+    import numpy as np
+
+    variables = {k: (tuple(d), np.asarray(a), dict(va)) for k, (d, a, va) in variables.items()}
+    dims: dict = {}
+    for name, (d, a, _) in variables.items():
+        if a.dtype.kind not in "fU" or (a.dtype.kind == "f" and a.dtype != np.float64):
+            raise TypeError(f"{name}: only float64 and str arrays are written this way, not {a.dtype}")
+        if len(d) != a.ndim:
+            raise ValueError(f"{name}: {len(d)} dimension names for an array of {a.ndim} dimensions")
+        for dim, n in zip(d, a.shape):
+            if dims.setdefault(dim, n) != n:
+                raise ValueError(f"{name}: dimension {dim!r} has length {n}, elsewhere {dims[dim]}")
+
+    def w(tmp):
+        nc = netCDF4.Dataset(tmp, mode="w", clobber=True, diskless=False, persist=False, format="NETCDF4")
+        try:
+            for k, v in attrs.items():
+                nc.setncattr(k, v)
+            for dim, n in dims.items():
+                nc.createDimension(dim, n)
+            for name, (d, a, va) in variables.items():
+                text = a.dtype.kind == "U"
+                var = nc.createVariable(name, str if text else a.dtype, d, zlib=False, complevel=4, shuffle=True,
+                                        fletcher32=False, contiguous=False, chunksizes=None, endian="native",
+                                        least_significant_digit=None, fill_value=None if text else np.nan)
+                var.setncatts(va)
+                var.set_auto_maskandscale(False)
+                var[...] = a.astype(object) if text else a
+        finally:
+            nc.close()
+
+    return atomic(path, w)
+
+
 def atomic_savefig(path, fig, **kw) -> Path:
     suffix = Path(path).suffix or ".png"
 

@@ -101,28 +101,36 @@ def plot_lift_curve(freq_hz, ratios: dict, path, hover_hz=None):
 
 
 def plot_trajectory(ds, path):
-    """Open-loop trajectory: position, velocity, pitch and wing stroke (xarray Dataset from guf.plant.flyplant)."""
-    t = ds["time"].values
+    """Open-loop trajectory: position, velocity, pitch and wing stroke.
+
+    ``ds``: the xarray Dataset of guf.plant.simulate.fly, or a mapping of its names to arrays (time (n,) ms,
+    position (n, 3) mm, velocity (n, 3) m/s, pitch/roll/yaw (n,) rad, stroke (n, 2) rad; roll and yaw optional).
+    """
+    def values(name):
+        v = ds[name]
+        return getattr(v, "values", v)
+
+    t = values("time")
     fig, ax = figure(4, 1, height=7.0, sharex=True)
     a = ax[0, 0]
     for k, c in enumerate("xyz"):
-        a.plot(t, ds["position"].values[:, k], label=c)
+        a.plot(t, values("position")[:, k], label=c)
     a.set_ylabel("position (mm)")
     a.legend(loc="upper left", ncol=3)
     a = ax[1, 0]
     for k, c in enumerate("xyz"):
-        a.plot(t, ds["velocity"].values[:, k], label=f"v{c}")
+        a.plot(t, values("velocity")[:, k], label=f"v{c}")
     a.set_ylabel("velocity (m/s)")
     a.legend(loc="upper left", ncol=3)
     a = ax[2, 0]
-    a.plot(t, np.degrees(ds["pitch"].values), label="pitch")
+    a.plot(t, np.degrees(values("pitch")), label="pitch")
     if "roll" in ds:
-        a.plot(t, np.degrees(ds["roll"].values), label="roll")
-        a.plot(t, np.degrees(ds["yaw"].values), label="yaw")
+        a.plot(t, np.degrees(values("roll")), label="roll")
+        a.plot(t, np.degrees(values("yaw")), label="yaw")
     a.set_ylabel("attitude (deg)")
     a.legend(loc="upper left", ncol=3)
     a = ax[3, 0]
-    a.plot(t, np.degrees(ds["stroke"].values[:, 0]), lw=0.6, label="left stroke")
+    a.plot(t, np.degrees(values("stroke")[:, 0]), lw=0.6, label="left stroke")
     a.set_ylabel("stroke (deg)")
     a.set_xlabel("time (ms)")
     save(fig, path)

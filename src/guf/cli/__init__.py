@@ -113,11 +113,11 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
 
     from guf.errors import EnvelopeError
     from guf.plant.forces import cached_hover_trim, check_state
-    from guf.io import atomic_write_netcdf
+    from guf.io import atomic_write_netcdf_arrays
     from guf.plant.kinematics import WingCommand
     from guf.plant.flyplant import FlyPlant, initial_state
     from guf.plots import plot_trajectory
-    from guf.plant.simulate import fly
+    from guf.plant.simulate import fly_records, trajectory_variables
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
         raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
@@ -131,12 +131,14 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     else:
         cmd, pitch = WingCommand.from_edge(frequency_hz=frequency_hz, mean_stroke_deg=mean_stroke_deg), math.radians(pitch_deg)
     plant = FlyPlant(model=model, longitudinal=longitudinal, steps_per_beat=steps_per_beat, method=method, ramp=ramp)
-    ds = fly(plant, cmd, duration_ms, initial_state(velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress)
+    # the run as named arrays, written as fly()'s Dataset would be (the same bytes) without importing xarray
+    variables, attrs = trajectory_variables(*fly_records(plant, cmd, duration_ms, initial_state(
+        velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress))
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_netcdf(out / "trajectory.nc", ds)
-    plot_trajectory(ds, out / "trajectory.png")
-    click.echo(f"{ds.attrs['status_message']}; wrote {out / 'trajectory.nc'} and {out / 'trajectory.png'}")
-    if ds.attrs["status"] != "ok":
+    atomic_write_netcdf_arrays(out / "trajectory.nc", variables, attrs)
+    plot_trajectory({k: a for k, (_, a, _) in variables.items()}, out / "trajectory.png")
+    click.echo(f"{attrs['status_message']}; wrote {out / 'trajectory.nc'} and {out / 'trajectory.png'}")
+    if attrs["status"] != "ok":
         sys.exit(1)
 
 
