@@ -2,8 +2,11 @@
 
     python benchmarks/run.py [name ...]      # e.g. aero plant
 
-Each benchmarks/bench_<name>.py prints one JSON record; this script adds the
-whole-process wall time of each and writes benchmarks/results.json.
+Each benchmarks/bench_<name>.py prints one JSON record (after a table, for some: bench_door.py's table of
+whole-process start-up times is echoed); this script adds the whole-process wall time of each and writes
+benchmarks/results.json.
+
+    python benchmarks/run.py door             # start-up and short runs (guf --help, guf fly, guf run ...)
 """
 
 import json
@@ -29,7 +32,10 @@ def main(names):
         if p.returncode != 0:
             print(p.stderr, file=sys.stderr)
             raise SystemExit(f"{s.name} failed")
-        rec = json.loads(p.stdout[p.stdout.index("{"):])
+        start = p.stdout.index("{")
+        if p.stdout[:start].strip():
+            print(p.stdout[:start].rstrip())  # the benchmark's own table
+        rec = json.loads(p.stdout[start:])
         rec["process_wall_s"] = wall
         out.append(rec)
         print(json.dumps(rec, indent=2))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 def cache_dir() -> Path:
-    """The folder of guf's caches (fits, designs, vision calibrations, eye tables): ``$GUF_CACHE_DIR``,
+    """The folder of guf's caches (fits, designs, hover trims, vision calibrations, eye tables): ``$GUF_CACHE_DIR``,
     default ``~/.cache/guf``. Every entry in it is keyed by a hash of what it depends on."""
     return Path(os.environ.get("GUF_CACHE_DIR", Path.home() / ".cache" / "guf"))
 
