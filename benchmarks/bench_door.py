@@ -92,11 +92,12 @@ def timed(cmd, env) -> tuple[float, float]:
 
 
 def loop_time(summary_path: Path) -> tuple[float, dict]:
-    """The closed loop's own wall time (s) from a run's summary.json, and the whole ``wall_time_s`` dict."""
+    """The closed loop's own wall time (s) from a run's summary.json, and the whole ``wall_time_s`` dict:
+    ``loop_s`` if the run writes one, else plant_and_controller_s + sensors_s (the loop; not the run's setup,
+    comparison models or writing, which a ``total_s`` may include)."""
     w = json.loads(summary_path.read_text()).get("wall_time_s", {})
-    for key in ("loop_s", "total_s"):
-        if isinstance(w.get(key), (int, float)):
-            return float(w[key]), w
+    if isinstance(w.get("loop_s"), (int, float)):
+        return float(w["loop_s"]), w
     return float(w.get("plant_and_controller_s", 0.0)) + float(w.get("sensors_s", 0.0)), w
 
 
