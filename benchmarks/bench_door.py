@@ -11,7 +11,7 @@ wall time, from starting the interpreter to its exit. Beside each, from the same
   * ``guf run paper --out TMP`` and ``guf run step --sensors ideal --out TMP``: the closed loop's wall time that
     the run wrote in TMP/summary.json ``wall_time_s`` (plant and controller + sensors), read from the file;
   * ``floor``: a process that only imports the plant and loads its compiled kernel (one step), the part of
-    ``guf fly`` no laziness removes.
+    ``guf fly`` no laziness removes; and ``guf fly ... --no-plot`` (the same run without its figure).
 
 The ratio whole process / loop is the figure of merit of ``guf run paper`` (target: at most max(2.0 s, 4 x loop)).
 Prints a table, then one JSON record (stdout); ``--json`` also writes the record to a file.
@@ -133,7 +133,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="timed runs of the short commands (after one warm run)")
     ap.add_argument("--runs-long", type=int, default=3, help="timed runs of guf run paper / run step")
-    ap.add_argument("--only", default="help,floor,fly,paper,step", help="comma-separated subset")
+    ap.add_argument("--only", default="help,floor,fly,fly-no-plot,paper,step", help="comma-separated subset")
     ap.add_argument("--src", default=None, help="put this folder first on the children's PYTHONPATH")
     ap.add_argument("--cache-dir", default=None, help="GUF_CACHE_DIR of the children (default: inherited)")
     ap.add_argument("--json", dest="json_path", default=None, help="also write the record here")
@@ -168,6 +168,9 @@ def main(argv=None):
             elif p.returncode != 0:
                 rows["fly"]["loop_error"] = " | ".join(p.stderr.strip().splitlines()[-2:])
             rows["fly"]["target_s"] = 1.5
+        if "fly-no-plot" in only:
+            rows["fly-no-plot"] = bench("fly-no-plot", GUF + ["fly", "--hover", "--duration-ms", "200", "--no-plot",
+                                                          "--out", str(tmp / "fly-no-plot")], a.runs, env, tmp)
         for name, args in (("paper", ["run", "paper"]), ("step", ["run", "step", "--sensors", "ideal"])):
             if name in only:
                 out = tmp / name

@@ -103,3 +103,14 @@ def test_fly_hover_from_the_trim_cache(tmp_path, capsys, monkeypatch):
         assert len(glob.glob(str(tmp_path / "cache" / "hover_trim_*.json"))) == 1
         outs.append((tmp_path / f"r{k}" / "trajectory.nc").read_bytes())
     assert outs[0] == outs[1]
+
+
+def test_fly_no_plot_writes_only_the_netcdf_and_imports_no_matplotlib(tmp_path):
+    code = ("import sys\nfrom guf.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    assert e.code == 0, e.code\n"
+            "print('MPL=' + str('matplotlib' in sys.modules) + ' XR=' + str('xarray' in sys.modules))")
+    p = subprocess.run([sys.executable, "-c", code, "fly", "--duration-ms", "3", "--no-progress", "--no-plot",
+                        "--out", str(tmp_path)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "MPL=False XR=False"
+    assert (tmp_path / "trajectory.nc").is_file() and not (tmp_path / "trajectory.png").exists()

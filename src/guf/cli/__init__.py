@@ -106,8 +106,10 @@ def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_d
 @click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True)
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on long runs.")
+@click.option("--plot/--no-plot", default=True, show_default=True,
+              help="Draw DIR/trajectory.png (--no-plot: the netCDF only, without matplotlib's ~1 s).")
 def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, hover, longitudinal, steps_per_beat,
-            method, ramp, coefficients, out, progress):
+            method, ramp, coefficients, out, progress, plot):
     """Open-loop flight under a held wing command: DIR/trajectory.nc and DIR/trajectory.png."""
     import math
 
@@ -116,7 +118,7 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     from guf.io import atomic_write_netcdf_arrays
     from guf.plant.kinematics import WingCommand
     from guf.plant.flyplant import FlyPlant, initial_state
-    from guf.plots import plot_trajectory
+    from guf.plots import plot_trajectory  # matplotlib itself only when it draws
     from guf.plant.simulate import fly_records, trajectory_variables
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
@@ -136,8 +138,11 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
         velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_netcdf_arrays(out / "trajectory.nc", variables, attrs)
-    plot_trajectory({k: a for k, (_, a, _) in variables.items()}, out / "trajectory.png")
-    click.echo(f"{attrs['status_message']}; wrote {out / 'trajectory.nc'} and {out / 'trajectory.png'}")
+    wrote = f"{out / 'trajectory.nc'}"
+    if plot:
+        plot_trajectory({k: a for k, (_, a, _) in variables.items()}, out / "trajectory.png")
+        wrote += f" and {out / 'trajectory.png'}"
+    click.echo(f"{attrs['status_message']}; wrote {wrote}")
     if attrs["status"] != "ok":
         sys.exit(1)
 
