@@ -107,7 +107,7 @@ def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_d
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on long runs.")
 @click.option("--plot/--no-plot", default=True, show_default=True,
-              help="Draw DIR/trajectory.png (--no-plot: the netCDF only, without matplotlib's ~1 s).")
+              help="Draw DIR/trajectory.png (--no-plot: write the netCDF only, without importing matplotlib).")
 def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, hover, longitudinal, steps_per_beat,
             method, ramp, coefficients, out, progress, plot):
     """Open-loop flight under a held wing command: DIR/trajectory.nc and DIR/trajectory.png."""
