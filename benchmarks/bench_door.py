@@ -190,15 +190,15 @@ def main(argv=None):
         r["process_over_loop"] = r["process"]["median_s"] / loop if loop else None
         if "target_s" in r:
             r["meets_target"] = r["process"]["median_s"] <= r["target_s"]
-    lines = [f"{'command':<52} {'process: wall (min-max)':>24} {'cpu':>7} {'loop/sim':>9} {'ratio':>7}  target"]
+    lines = [f"{'command':<60} {'process: wall (min-max)':>24} {'cpu':>7} {'loop/sim':>9} {'ratio':>7}  target"]
     for r in rows.values():
         if "error" in r:
-            lines.append(f"{r['command'][:52]:<52} failed: {r['error'][:200]}")
+            lines.append(f"{r['command'][:60]:<60} failed: {r['error'][:200]}")
             continue
         p, c = r["process"], r["process_cpu"]
         loop = r.get("loop", {}).get("median_s")
         ratio = r["process_over_loop"]
-        lines.append(f"{r['command'][:52]:<52} {p['median_s']:>7.3f} s ({p['min_s']:5.2f}-{p['max_s']:5.2f})"
+        lines.append(f"{r['command'][:60]:<60} {p['median_s']:>7.3f} s ({p['min_s']:5.2f}-{p['max_s']:5.2f})"
                      f" {c['median_s']:>5.2f} s"
                      + (f" {loop:>7.3f} s" if loop is not None else " " * 10)
                      + (f" {ratio:>6.1f}x" if ratio is not None else " " * 8)
