@@ -154,7 +154,7 @@ def hover_trim_key(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) ->
     compute it and the versions of guf, numpy and scipy."""
     import inspect
 
-    import scipy  # already imported with numba; only its version is read
+    import scipy  # the top-level package only (a few ms), for its version
 
     h = hashlib.sha256(json.dumps({
         "model": model.config(), "n_phase": int(n_phase), "x0": [float(v) for v in x0], "solver": TRIM_SOLVER,
