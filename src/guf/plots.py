@@ -1,12 +1,10 @@
-"""Figures in a paper-ready style (matplotlib, Agg backend, vector-friendly)."""
+"""Figures in a paper-ready style (matplotlib, Agg backend, vector-friendly).
+
+matplotlib is imported by the first figure drawn, not with this module (it costs 0.4 s of start-up)."""
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 STYLE = {
     "figure.dpi": 150,
@@ -25,18 +23,38 @@ STYLE = {
 }
 
 
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def figure(nrows=1, ncols=1, width=6.5, height=None, **kw):
+    """A figure of ``nrows`` x ``ncols`` axes (always a 2-D array) in guf's style; width and height in inches
+    (height default: 2 in a row + 0.6)."""
+    plt = _pyplot()
     plt.rcParams.update(STYLE)
     height = height if height is not None else 2.0 * nrows + 0.6
     return plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False, **kw)
 
 
 def save(fig, path) -> None:
+    """Lay ``fig`` out tightly, write it to ``path`` whole or not at all (format from the suffix), close it.
+
+    The tight layout is applied once, as ``Figure.tight_layout`` does, but without leaving a layout engine on
+    the figure: ``savefig`` would otherwise draw the whole figure an extra time before drawing it to the file
+    (the same pixels; 0.1 s for a 4-panel figure)."""
+    from matplotlib.layout_engine import TightLayoutEngine
+
     from guf.io import atomic_savefig
 
-    fig.tight_layout()
+    TightLayoutEngine().execute(fig)
     atomic_savefig(path, fig)
-    plt.close(fig)
+    _pyplot().close(fig)
 
 
 def plot_wingbeat(phase, angles_deg, forces, weight, path, title=""):
@@ -83,28 +101,36 @@ def plot_lift_curve(freq_hz, ratios: dict, path, hover_hz=None):
 
 
 def plot_trajectory(ds, path):
-    """Open-loop trajectory: position, velocity, pitch and wing stroke (xarray Dataset from guf.plant.flyplant)."""
-    t = ds["time"].values
+    """Open-loop trajectory: position, velocity, pitch and wing stroke.
+
+    ``ds``: the xarray Dataset of guf.plant.simulate.fly, or a mapping of its names to arrays (time (n,) ms,
+    position (n, 3) mm, velocity (n, 3) m/s, pitch/roll/yaw (n,) rad, stroke (n, 2) rad; roll and yaw optional).
+    """
+    def values(name):
+        v = ds[name]
+        return getattr(v, "values", v)
+
+    t = values("time")
     fig, ax = figure(4, 1, height=7.0, sharex=True)
     a = ax[0, 0]
     for k, c in enumerate("xyz"):
-        a.plot(t, ds["position"].values[:, k], label=c)
+        a.plot(t, values("position")[:, k], label=c)
     a.set_ylabel("position (mm)")
     a.legend(loc="upper left", ncol=3)
     a = ax[1, 0]
     for k, c in enumerate("xyz"):
-        a.plot(t, ds["velocity"].values[:, k], label=f"v{c}")
+        a.plot(t, values("velocity")[:, k], label=f"v{c}")
     a.set_ylabel("velocity (m/s)")
     a.legend(loc="upper left", ncol=3)
     a = ax[2, 0]
-    a.plot(t, np.degrees(ds["pitch"].values), label="pitch")
+    a.plot(t, np.degrees(values("pitch")), label="pitch")
     if "roll" in ds:
-        a.plot(t, np.degrees(ds["roll"].values), label="roll")
-        a.plot(t, np.degrees(ds["yaw"].values), label="yaw")
+        a.plot(t, np.degrees(values("roll")), label="roll")
+        a.plot(t, np.degrees(values("yaw")), label="yaw")
     a.set_ylabel("attitude (deg)")
     a.legend(loc="upper left", ncol=3)
     a = ax[3, 0]
-    a.plot(t, np.degrees(ds["stroke"].values[:, 0]), lw=0.6, label="left stroke")
+    a.plot(t, np.degrees(values("stroke")[:, 0]), lw=0.6, label="left stroke")
     a.set_ylabel("stroke (deg)")
     a.set_xlabel("time (ms)")
     save(fig, path)

@@ -55,12 +55,12 @@ def _model(coefficients: str, strips: int, rotational: float = 0.75, added_mass:
 def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_deg, coefficients, strips, phases,
            added_mass, hover, as_json):
     """Wingbeat-averaged force and moment on the fly (left wing, right wing, body), or the hover trim."""
-    from guf.plant.forces import force_report, hover_trim
+    from guf.plant.forces import cached_hover_trim, force_report
     from guf.plant.kinematics import WingCommand
 
     model = _model(coefficients, strips, added_mass=added_mass)
     if hover:
-        trim = hover_trim(model, n_phase=phases)
+        trim = cached_hover_trim(model, n_phase=phases)
         d = trim.to_dict()
         out = {"guf_version": __version__, "coefficients": coefficients, "hover_trim": d,
                "weight": model.weight, "units": {"weight": "mN", "force": "mN", "moment": "uN*m",
@@ -106,37 +106,44 @@ def forces(frequency_hz, mean_stroke_deg, speed_m_s, vertical_speed_m_s, pitch_d
 @click.option("--coefficients", type=COEF_SETS, default="fmech", show_default=True)
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Progress bar on long runs.")
+@click.option("--plot/--no-plot", default=True, show_default=True,
+              help="Draw DIR/trajectory.png (--no-plot: write the netCDF only, without importing matplotlib).")
 def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, hover, longitudinal, steps_per_beat,
-            method, ramp, coefficients, out, progress):
+            method, ramp, coefficients, out, progress, plot):
     """Open-loop flight under a held wing command: DIR/trajectory.nc and DIR/trajectory.png."""
     import math
 
     from guf.errors import EnvelopeError
-    from guf.plant.forces import check_state, hover_trim
-    from guf.io import atomic_write_netcdf
+    from guf.plant.forces import cached_hover_trim, check_state
+    from guf.io import atomic_write_netcdf_arrays
     from guf.plant.kinematics import WingCommand
     from guf.plant.flyplant import FlyPlant, initial_state
-    from guf.plots import plot_trajectory
-    from guf.plant.simulate import fly
+    from guf.plots import plot_trajectory  # matplotlib itself only when it draws
+    from guf.plant.simulate import fly_records, trajectory_variables
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
         raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
     check_state(speed_m_s, 0.0, pitch_deg)
     model = _model(coefficients, 20)
     if hover:
-        trim = hover_trim(model)
+        trim = cached_hover_trim(model)
         if not trim.found:
             raise GufError(trim.message)
         cmd, pitch, ramp = trim.command, trim.pitch, False
     else:
         cmd, pitch = WingCommand.from_edge(frequency_hz=frequency_hz, mean_stroke_deg=mean_stroke_deg), math.radians(pitch_deg)
     plant = FlyPlant(model=model, longitudinal=longitudinal, steps_per_beat=steps_per_beat, method=method, ramp=ramp)
-    ds = fly(plant, cmd, duration_ms, initial_state(velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress)
+    # the run as named arrays, written as fly()'s Dataset would be (the same bytes) without importing xarray
+    variables, attrs = trajectory_variables(*fly_records(plant, cmd, duration_ms, initial_state(
+        velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress))
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_netcdf(out / "trajectory.nc", ds)
-    plot_trajectory(ds, out / "trajectory.png")
-    click.echo(f"{ds.attrs['status_message']}; wrote {out / 'trajectory.nc'} and {out / 'trajectory.png'}")
-    if ds.attrs["status"] != "ok":
+    atomic_write_netcdf_arrays(out / "trajectory.nc", variables, attrs)
+    wrote = f"{out / 'trajectory.nc'}"
+    if plot:
+        plot_trajectory({k: a for k, (_, a, _) in variables.items()}, out / "trajectory.png")
+        wrote += f" and {out / 'trajectory.png'}"
+    click.echo(f"{attrs['status_message']}; wrote {wrote}")
+    if attrs["status"] != "ok":
         sys.exit(1)
 
 
