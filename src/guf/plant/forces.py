@@ -146,10 +146,12 @@ def hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> Hov
 
 def _trim_modules():
     """The modules whose source decides the hover trim (their text is part of the cache key)."""
-    from guf import conventions
-    from guf.plant import aero, dynamics, forces, kinematics, model, morphology
+    import sys
 
-    return (forces, model, aero, kinematics, morphology, dynamics, conventions)
+    from guf import conventions
+    from guf.plant import aero, dynamics, kinematics, model, morphology
+
+    return (sys.modules[__name__], model, aero, kinematics, morphology, dynamics, conventions)
 
 
 def hover_trim_key(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0)) -> str:
