@@ -139,12 +139,15 @@ def main(argv=None):
     ap.add_argument("--json", dest="json_path", default=None, help="also write the record here")
     a = ap.parse_args(argv)
     only = set(a.only.split(","))
+    # warm means as on a user's machine: Python's bytecode caches written too (some sandboxes set
+    # PYTHONDONTWRITEBYTECODE, which makes every process recompile guf's modules)
     env = dict(os.environ, NUMBA_NUM_THREADS=os.environ.get("NUMBA_NUM_THREADS", "1"),
                OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     if a.src:
         env["PYTHONPATH"] = os.pathsep.join([str(Path(a.src).resolve())] + [p for p in [env.get("PYTHONPATH")] if p])
     if a.cache_dir:
         env["GUF_CACHE_DIR"] = str(Path(a.cache_dir).resolve())
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     which = subprocess.run([sys.executable, "-c", "import guf; print(guf.__file__)"], env=env, capture_output=True,
                            text=True, check=True).stdout.strip()
     tmp = Path(tempfile.mkdtemp(prefix="guf_bench_door_"))

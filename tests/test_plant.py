@@ -171,9 +171,18 @@ def test_the_array_writer_writes_fly_s_dataset_byte_for_byte(tmp_path, trim):
 def test_the_array_writer_refuses_what_it_would_not_write_as_xarray_does(tmp_path):
     from guf.io import atomic_write_netcdf_arrays
 
-    with pytest.raises(TypeError, match="float64 and str"):
+    with pytest.raises(TypeError, match="float64, int8 and str"):
         atomic_write_netcdf_arrays(tmp_path / "a.nc", {"n": (("i",), np.arange(3), {})}, {})
     with pytest.raises(ValueError, match="dimension 'i' has length 4"):
         atomic_write_netcdf_arrays(tmp_path / "a.nc", {"a": (("i",), np.zeros(3), {}), "b": (("i",), np.zeros(4), {})},
                                    {})
     assert not (tmp_path / "a.nc").exists()
+    # int8 and 0-d variables (a run's flags and summary figures) as xarray writes them: the same bytes
+    import xarray as xr
+
+    v = {"flag": (("i",), np.array([0, 1, 1], np.int8), {"units": "1"}), "x": ((), np.array(2.5), {"units": "m/s"}),
+         "i": (("i",), np.arange(3.0), {"units": "ms"})}
+    atomic_write_netcdf_arrays(tmp_path / "b.nc", v, {"title": "t"})
+    xr.Dataset({k: v[k] for k in ("flag", "x")}, coords={"i": v["i"]}, attrs={"title": "t"}).to_netcdf(
+        tmp_path / "c.nc", engine="netcdf4")
+    assert (tmp_path / "b.nc").read_bytes() == (tmp_path / "c.nc").read_bytes()

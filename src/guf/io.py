@@ -69,7 +69,7 @@ def atomic_write_netcdf_arrays(path, variables: dict, attrs: dict) -> Path:
     """Write named numpy arrays to a netCDF4 file atomically, with the netCDF4 library alone.
 
     ``variables``: ``{name: (dims, array, attrs)}`` in file order (a Dataset's data variables, then its
-    coordinates); arrays of float64 or of str only; ``attrs``: global attributes (str or numbers). The calls
+    coordinates); arrays of float64, int8 or str only (0-d too); ``attrs``: global attributes (str or numbers). The calls
     are the ones ``xarray.Dataset(...).to_netcdf(path, engine="netcdf4")`` makes for such arrays, so the file
     is the same byte for byte (floats get ``_FillValue`` NaN as xarray's CF encoding gives them, str arrays
     become variable-length strings; tests compare the bytes). For short commands: it needs neither xarray
@@ -80,8 +80,8 @@ def atomic_write_netcdf_arrays(path, variables: dict, attrs: dict) -> Path:
     variables = {k: (tuple(d), np.asarray(a), dict(va)) for k, (d, a, va) in variables.items()}
     dims: dict = {}
     for name, (d, a, _) in variables.items():
-        if a.dtype.kind not in "fU" or (a.dtype.kind == "f" and a.dtype != np.float64):
-            raise TypeError(f"{name}: only float64 and str arrays are written this way, not {a.dtype}")
+        if a.dtype not in (np.float64, np.int8) and a.dtype.kind != "U":
+            raise TypeError(f"{name}: only float64, int8 and str arrays are written this way, not {a.dtype}")
         if len(d) != a.ndim:
             raise ValueError(f"{name}: {len(d)} dimension names for an array of {a.ndim} dimensions")
         for dim, n in zip(d, a.shape):
@@ -97,9 +97,10 @@ def atomic_write_netcdf_arrays(path, variables: dict, attrs: dict) -> Path:
                 nc.createDimension(dim, n)
             for name, (d, a, va) in variables.items():
                 text = a.dtype.kind == "U"
+                fill = np.nan if a.dtype == np.float64 else None  # xarray's CF encoding: NaN fill for floats only
                 var = nc.createVariable(name, str if text else a.dtype, d, zlib=False, complevel=4, shuffle=True,
                                         fletcher32=False, contiguous=False, chunksizes=None, endian="native",
-                                        least_significant_digit=None, fill_value=None if text else np.nan)
+                                        least_significant_digit=None, fill_value=fill)
                 var.setncatts(va)
                 var.set_auto_maskandscale(False)
                 var[...] = a.astype(object) if text else a

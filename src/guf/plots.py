@@ -33,6 +33,11 @@ def _pyplot():
     return plt
 
 
+def prepare() -> None:
+    """Import matplotlib (on the Agg backend) now, e.g. in a process that will draw later."""
+    _pyplot()
+
+
 def figure(nrows=1, ncols=1, width=6.5, height=None, **kw):
     """A figure of ``nrows`` x ``ncols`` axes (always a 2-D array) in guf's style; width and height in inches
     (height default: 2 in a row + 0.6)."""
@@ -40,6 +45,114 @@ def figure(nrows=1, ncols=1, width=6.5, height=None, **kw):
     plt.rcParams.update(STYLE)
     height = height if height is not None else 2.0 * nrows + 0.6
     return plt.subplots(nrows, ncols, figsize=(width, height), squeeze=False, **kw)
+
+
+class DrawingProcess:
+    """Draws figures in a second process while this one computes (where the OS has fork: Linux, macOS), so a
+    command's wall time is its computation's plus the drawing of its figures, not plus importing matplotlib
+    (0.4 s) too, and the drawing uses the second core. ``start()`` forks a child that imports matplotlib at
+    once and waits; ``submit(func, *args)`` sends it a drawing function (a module-level function, pickled by
+    reference) and its arguments; ``result()`` waits for it and returns the function's value, or raises the
+    child's error as a GufError. Without fork, in a process with other threads, or if the fork fails,
+    ``submit`` draws in this process. Drawing
+    functions write their files atomically (guf.plots.save); if this process dies, the child reads the end of
+    its pipe and exits."""
+
+    def __init__(self):
+        self.pid = None
+        self._value = None
+
+    def start(self) -> "FigureWorker":
+        import os
+
+        if not hasattr(os, "fork"):
+            return self
+        r_data, w_data = os.pipe()
+        r_res, w_res = os.pipe()
+        try:
+            pid = os.fork()
+        except OSError:
+            for fd in (r_data, w_data, r_res, w_res):
+                os.close(fd)
+            return self
+        if pid == 0:  # the child: never returns
+            os.close(w_data)
+            os.close(r_res)
+            self._child(r_data, w_res)
+        os.close(r_data)
+        os.close(w_res)
+        self.pid, self._w, self._r = pid, w_data, r_res
+        return self
+
+    @staticmethod
+    def _child(r_data: int, w_res: int) -> None:
+        import os
+        import pickle
+        import signal
+
+        code = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            prepare()  # import matplotlib now, while the parent computes
+            with os.fdopen(r_data, "rb") as fh:
+                job = fh.read()
+            if job:
+                func, args = pickle.loads(job)
+                try:
+                    out = ("ok", func(*args))
+                except Exception as e:  # noqa: BLE001 - reported to the parent, which raises it
+                    out = ("error", f"{type(e).__name__}: {e}")
+                with os.fdopen(w_res, "wb") as fh:
+                    fh.write(pickle.dumps(out))
+            code = 0
+        finally:
+            os._exit(code)
+
+    def submit(self, func, *args) -> None:
+        import os
+        import pickle
+
+        if self.pid is None:
+            self._value = func(*args)
+            return
+        blob = pickle.dumps((func, args), protocol=pickle.HIGHEST_PROTOCOL)
+        with os.fdopen(self._w, "wb") as fh:
+            fh.write(blob)
+
+    def result(self):
+        import os
+        import pickle
+
+        from guf.errors import GufError
+
+        if self.pid is None:
+            return self._value
+        with os.fdopen(self._r, "rb") as fh:
+            blob = fh.read()
+        os.waitpid(self.pid, 0)
+        self.pid = None
+        if not blob:
+            raise GufError("the drawing process stopped before it had drawn the figures")
+        status, value = pickle.loads(blob)
+        if status != "ok":
+            raise GufError(f"drawing the figures failed: {value}")
+        return value
+
+    def close(self) -> None:
+        """Stop a child that was started but given no work (its pipe closes; it exits)."""
+        import os
+
+        if self.pid is not None:
+            try:
+                os.close(self._w)
+            except OSError:
+                pass
+            try:
+                os.close(self._r)
+            except OSError:
+                pass
+            os.waitpid(self.pid, 0)
+            self.pid = None
 
 
 def save(fig, path) -> None:

@@ -114,15 +114,34 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     import math
 
     from guf.errors import EnvelopeError
-    from guf.plant.forces import cached_hover_trim, check_state
-    from guf.io import atomic_write_netcdf_arrays
-    from guf.plant.kinematics import WingCommand
-    from guf.plant.flyplant import FlyPlant, initial_state
-    from guf.plots import plot_trajectory  # matplotlib itself only when it draws
-    from guf.plant.simulate import fly_records, trajectory_variables
+    from guf.plots import DrawingProcess  # matplotlib itself only where it draws
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
         raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
+    drawer = DrawingProcess().start() if plot else None  # imports matplotlib while the fly flies
+    try:
+        _fly(drawer, model_args=(coefficients,), hover=hover, frequency_hz=frequency_hz,
+             mean_stroke_deg=mean_stroke_deg, pitch_deg=pitch_deg, speed_m_s=speed_m_s, ramp=ramp,
+             longitudinal=longitudinal, steps_per_beat=steps_per_beat, method=method, duration_ms=duration_ms,
+             out=out, progress=progress)
+    finally:
+        if drawer is not None:
+            drawer.close()
+
+
+def _fly(drawer, model_args, hover, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ramp, longitudinal,
+         steps_per_beat, method, duration_ms, out, progress):
+    """guf fly's work, with the figure drawn by ``drawer`` (a started guf.plots.DrawingProcess, or None)."""
+    import math
+
+    from guf.io import atomic_write_netcdf_arrays
+    from guf.plant.forces import cached_hover_trim, check_state
+    from guf.plant.flyplant import FlyPlant, initial_state
+    from guf.plant.kinematics import WingCommand
+    from guf.plant.simulate import fly_records, trajectory_variables
+    from guf.plots import plot_trajectory
+
+    (coefficients,) = model_args
     check_state(speed_m_s, 0.0, pitch_deg)
     model = _model(coefficients, 20)
     if hover:
@@ -139,8 +158,9 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_netcdf_arrays(out / "trajectory.nc", variables, attrs)
     wrote = f"{out / 'trajectory.nc'}"
-    if plot:
-        plot_trajectory({k: a for k, (_, a, _) in variables.items()}, out / "trajectory.png")
+    if drawer is not None:
+        drawer.submit(plot_trajectory, {k: a for k, (_, a, _) in variables.items()}, str(out / "trajectory.png"))
+        drawer.result()
         wrote += f" and {out / 'trajectory.png'}"
     click.echo(f"{attrs['status_message']}; wrote {wrote}")
     if attrs["status"] != "ok":
@@ -230,8 +250,7 @@ def _run_and_write(cfg, out, progress):
     from guf.experiments import run as runner
 
     out = out or Path("results") / cfg.name
-    res = runner.run(cfg, progress=progress)
-    runner.write(res, out)
+    res = runner.run_and_write(cfg, out, progress=progress)
     s = res.summary
     a = s.get("after_settle", {})
     step = s.get("step", {}).get("full_model", {})
@@ -447,23 +466,44 @@ def _register_vision():
 _register_vision()
 
 
-def main(argv: Optional[list[str]] = None) -> None:
-    """Entry point of the console script: one-line errors, non-zero exit codes."""
+#: commands after which the console script leaves without tearing the interpreter down (numba's and LLVM's
+#: module cleanup takes 0.2 s; these commands have closed every file they wrote, and start no services)
+FAST_EXIT = frozenset({"run", "fly"})
+
+
+def _run_app(argv) -> int:
+    """Run the click app; the exit code (one-line errors on stderr)."""
     try:
         rv = app.main(args=argv, prog_name="guf", standalone_mode=False)
     except click.exceptions.Exit as e:
-        sys.exit(e.exit_code)
+        return e.exit_code
     except (click.exceptions.Abort, KeyboardInterrupt):
         click.echo("guf: interrupted (result files are written whole or not at all; a sweep resumes when rerun)",
                    err=True)
-        sys.exit(130)
+        return 130
     except click.ClickException as e:
         click.echo(f"guf: error: {e.format_message()}", err=True)
-        sys.exit(e.exit_code or 2)
+        return e.exit_code or 2
     except GufError as e:
         click.echo(f"guf: error: {e}", err=True)
-        sys.exit(2)
-    sys.exit(rv if isinstance(rv, int) else 0)
+        return 2
+    return rv if isinstance(rv, int) else 0
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Entry point of the console script: one-line errors, non-zero exit codes (raises SystemExit)."""
+    try:
+        code = _run_app(argv)
+    except SystemExit as e:  # a command's own exit code (e.g. 1: a run that lost control)
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    args = sys.argv[1:] if argv is None else argv
+    if argv is None and args and args[0] in FAST_EXIT:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        import os
+
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -9,15 +9,53 @@ from pathlib import Path
 import numpy as np
 
 
-def draw_run(ds, folder) -> list[str]:
-    """Draw the run's figures into ``folder``; returns their file names."""
+def draw_run(ds, sensors: str, folder, parallel: bool = False) -> list[str]:
+    """Draw the run's figures into ``folder`` from ``ds``, its variables by name (arrays, or an xarray Dataset
+    of a results.nc); ``sensors`` the velocity sensor's kind. Returns the figures' file names.
+    ``parallel``: draw each figure in its own forked process (where there is fork; the figures are the same)."""
+    import os
+
+    from guf.errors import GufError
+
+    jobs = [("fig8.png", _fig8), ("fig9.png", _fig9)]
+    if "x_dot_linear_model" in ds:
+        jobs.append(("comparison.png", _comparison))
+    folder = Path(folder)
+    if not (parallel and hasattr(os, "fork")):
+        for name, job in jobs:
+            job(ds, sensors, folder / name)
+        return [n for n, _ in jobs]
+    pids = []
+    for name, job in jobs[1:]:
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - a child
+            code = 1
+            try:
+                job(ds, sensors, folder / name)
+                code = 0
+            finally:
+                os._exit(code)
+        pids.append((name, pid))
+    jobs[0][1](ds, sensors, folder / jobs[0][0])
+    failed = [name for name, pid in pids if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise GufError(f"drawing {', '.join(failed)} failed")
+    return [n for n, _ in jobs]
+
+
+def draw_run_parallel(ds, sensors: str, folder) -> list[str]:
+    """:func:`draw_run` with one process per figure."""
+    return draw_run(ds, sensors, folder, parallel=True)
+
+
+def _fig8(ds, sensors, path):
+    """The paper's Fig. 8: forward and vertical speed, pitch (and the air, when it moves)."""
     from guf.plots import figure, save
 
-    folder = Path(folder)
-    t = ds["time"].values
-    vision = ds.attrs.get("sensors") == "vision"
+    t = np.asarray(ds["time"])
+    vision = sensors == "vision"
     lab = "visual estimate" if vision else "estimate (ideal)"
-    wind = ds["wind"].values if "wind" in ds else None
+    wind = np.asarray(ds["wind"]) if "wind" in ds else None
     windy = wind is not None and np.any(wind != 0.0)
     n = 4 if windy else 3
     fig, ax = figure(n, 1, width=5.5, height=6.0 + (1.4 if windy else 0.0), sharex=True)
@@ -42,7 +80,14 @@ def draw_run(ds, folder) -> list[str]:
         ax[3, 0].set_ylabel("air (m/s)")
         ax[3, 0].legend(loc="upper right", fontsize=7)
     ax[n - 1, 0].set_xlabel("time (ms)")
-    save(fig, folder / "fig8.png")
+    save(fig, path)
+
+
+def _fig9(ds, sensors, path):
+    """The paper's Fig. 9: the wingbeat frequency and mean stroke commands with their feedforward."""
+    from guf.plots import figure, save
+
+    t = np.asarray(ds["time"])
     fig, ax = figure(2, 1, width=5.5, height=4.4, sharex=True)
     ax[0, 0].plot(t, ds["f"], "b", lw=0.8, label="total command")
     ax[0, 0].plot(t, ds["f_feedforward"], "g", lw=1.2, label="feedforward component")
@@ -54,21 +99,25 @@ def draw_run(ds, folder) -> list[str]:
     ax[1, 0].set_ylabel("φ (deg)")
     ax[1, 0].set_ylim(-10, 10)
     ax[1, 0].set_xlabel("time (ms)")
-    save(fig, folder / "fig9.png")
-    names = ["fig8.png", "fig9.png"]
-    if "x_dot_linear_model" in ds:
-        fig, ax = figure(2, 1, width=5.5, height=4.4, sharex=True)
-        ax[0, 0].plot(t, ds["x_dot_set_point"], "r", lw=0.8, label="set point")
-        ax[0, 0].plot(t, ds["x_dot_linear_model"], "k--", label="linear model")
-        ax[0, 0].plot(t, ds["x_dot_averaged_model"], "C1", label="stroke-averaged model")
-        ax[0, 0].plot(t, ds["x_dot"], "C0", lw=0.5, alpha=0.8, label="full flapping model")
-        ax[0, 0].set_ylabel("x vel (m/s)")
-        ax[0, 0].legend(loc="lower right")
-        ax[1, 0].plot(t, np.degrees(ds["theta_linear_model"]), "k--")
-        ax[1, 0].plot(t, np.degrees(ds["theta_averaged_model"]), "C1")
-        ax[1, 0].plot(t, np.degrees(ds["theta"]), "C0", lw=0.5, alpha=0.8)
-        ax[1, 0].set_ylabel("θ (deg)")
-        ax[1, 0].set_xlabel("time (ms)")
-        save(fig, folder / "comparison.png")
-        names.append("comparison.png")
-    return names
+    save(fig, path)
+
+
+def _comparison(ds, sensors, path):
+    """The same controller on the linear, stroke-averaged and full models: forward speed and pitch."""
+    from guf.plots import figure, save
+
+    t = np.asarray(ds["time"])
+    fig, ax = figure(2, 1, width=5.5, height=4.4, sharex=True)
+    ax[0, 0].plot(t, ds["x_dot_set_point"], "r", lw=0.8, label="set point")
+    ax[0, 0].plot(t, ds["x_dot_linear_model"], "k--", label="linear model")
+    ax[0, 0].plot(t, ds["x_dot_averaged_model"], "C1", label="stroke-averaged model")
+    ax[0, 0].plot(t, ds["x_dot"], "C0", lw=0.5, alpha=0.8, label="full flapping model")
+    ax[0, 0].set_ylabel("x vel (m/s)")
+    ax[0, 0].legend(loc="lower right")
+    ax[1, 0].plot(t, np.degrees(ds["theta_linear_model"]), "k--")
+    ax[1, 0].plot(t, np.degrees(ds["theta_averaged_model"]), "C1")
+    ax[1, 0].plot(t, np.degrees(ds["theta"]), "C0", lw=0.5, alpha=0.8)
+    ax[1, 0].set_ylabel("θ (deg)")
+    ax[1, 0].set_xlabel("time (ms)")
+    save(fig, path)
+

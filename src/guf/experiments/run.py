@@ -51,17 +51,32 @@ SUMMARY_UNITS = {k: u for k, (u, _) in SUMMARY_META.items()}
 
 @dataclass
 class RunOutput:
-    """A run's results: the full model's LoopResult, the comparison models' (by name), the dataset and
-    summary, the status ("ok" | "diverged") and message, and the wall times (s)."""
+    """A run's results: the full model's LoopResult, the comparison models' (by name), the data of its
+    dataset (``variables``: ``{name: (dims, array, attrs)}``, data variables then coordinates; ``attrs``),
+    the summary, the status ("ok" | "diverged") and message, and the wall times (s). ``dataset`` is the same
+    as an xarray Dataset (built on first use)."""
 
     config: ExperimentConfig
     result: object
     models: dict
-    dataset: object
+    variables: dict
+    attrs: dict
     summary: dict
     status: str
     message: str
     wall_time_s: dict = field(default_factory=dict)
+    _dataset: object = field(default=None, repr=False)
+
+    @property
+    def dataset(self):
+        """The run as an xarray Dataset (CF conventions; units and long_name on every variable)."""
+        if self._dataset is None:
+            import xarray as xr
+
+            coords = {k: v for k, v in self.variables.items() if k in ("time", "axis")}
+            data = {k: v for k, v in self.variables.items() if k not in coords}
+            self._dataset = xr.Dataset(data, coords=coords, attrs=dict(self.attrs))
+        return self._dataset
 
 
 # ---------------------------------------------------------------------------------------------- builder
@@ -250,9 +265,9 @@ def run(cfg: ExperimentConfig, progress: bool = False) -> RunOutput:
     timing = {"setup_s": c1 - c0, **timing, "comparison_models_s": c3 - c2}
     status = "ok" if res.status == "ok" else "diverged"
     summary = summarise(cfg, res, models, b.design)
-    ds = to_dataset(cfg, res, models, summary, status, b.loop.plant, b.design)
+    variables, attrs = dataset_variables(cfg, res, models, summary, status, b.loop.plant, b.design)
     timing["total_s"] = time.perf_counter() - c0
-    return RunOutput(cfg, res, models, ds, summary, status, res.message, timing)
+    return RunOutput(cfg, res, models, variables, attrs, summary, status, res.message, timing)
 
 
 def _after(res, x_ref: float, t0: float, period: float) -> dict:
@@ -322,53 +337,72 @@ def summarise(cfg: ExperimentConfig, res, models: dict, design) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- dataset
-def to_dataset(cfg: ExperimentConfig, res, models: dict, summary: dict, status: str, plant, design):
-    """The run as one CF-style xarray Dataset (see the module's docstring)."""
-    import xarray as xr
-
-    ds = res.to_xarray()
-    t = ds["time"].values
+def dataset_variables(cfg: ExperimentConfig, res, models: dict, summary: dict, status: str, plant, design):
+    """The run's dataset as plain data, ``(variables, attrs)`` (see :class:`RunOutput`): the full model's time
+    series, the air at the fly, the comparison models' (``*_linear_model``, ``*_averaged_model``, NaN after
+    a model stopped), the summary's figures as scalars, and the attributes (CF conventions, the config)."""
+    data, coords = res.variables()
+    t = coords["time"][1]
     wind = np.zeros((t.size, 3))
     if getattr(plant, "air", None) is not None:
         wind = np.asarray(plant.air.velocity(t), float).reshape(t.size, 3)
-    ds["wind"] = (("time", "axis"), wind, {"units": "m/s", "long_name": "air velocity at the fly, world frame"})
+    data["wind"] = (("time", "axis"), wind, {"units": "m/s", "long_name": "air velocity at the fly, world frame"})
     keep = ("x_dot", "z_dot", "theta", "theta_dot", "phi", "f")
     for name, r in models.items():
-        md = r.to_xarray(suffix=f"_{name}_model")
+        md, _ = r.variables(suffix=f"_{name}_model")
         for k in keep:
-            v = md[f"{k}_{name}_model"]
+            dims, v, attrs = md[f"{k}_{name}_model"]
             a = np.full(t.size, np.nan)
-            a[:min(v.size, t.size)] = v.values[:t.size]
-            ds[v.name] = ("time", a, dict(v.attrs))
+            a[:min(v.size, t.size)] = v[:t.size]
+            data[f"{k}_{name}_model"] = (dims, a, attrs)
     for k, (u, long_name) in SUMMARY_META.items():
         val = summary[k]
-        ds[k] = ((), np.float64(val) if k != "diverged" else np.int8(val), {"units": u, "long_name": long_name})
-    ds.attrs = {"Conventions": "CF-1.10", "title": f"guf closed-loop run {cfg.name!r}",
-                "source": f"guf {__version__} (Grand Unified Fly re-implementation; Epstein et al., ACC 2007)",
-                "guf_version": __version__, "config_toml": cfg.to_toml(), "config_json": cfg.to_json(),
-                "run_key": cfg.key(), "status": status, "message": res.message, "sensors": cfg.sensors.kind,
-                "summary": json.dumps(summary, default=float),
-                "design": json.dumps(design.to_dict(), default=float),
-                "comment": "units per variable in 'units' (m/s = mm/ms); world x forward, z up; pitch positive "
-                           "nose down (docs/model.md); time = start of each control period"}
-    return ds
+        data[k] = ((), np.asarray(np.float64(val) if k != "diverged" else np.int8(val)),
+                   {"units": u, "long_name": long_name})
+    attrs = {"Conventions": "CF-1.10", "title": f"guf closed-loop run {cfg.name!r}",
+             "source": f"guf {__version__} (Grand Unified Fly re-implementation; Epstein et al., ACC 2007)",
+             "guf_version": __version__, "config_toml": cfg.to_toml(), "config_json": cfg.to_json(),
+             "run_key": cfg.key(), "status": status, "message": res.message, "sensors": cfg.sensors.kind,
+             "summary": json.dumps(summary, default=float), "design": json.dumps(design.to_dict(), default=float),
+             "comment": "units per variable in 'units' (m/s = mm/ms); world x forward, z up; pitch positive "
+                        "nose down (docs/model.md); time = start of each control period"}
+    return {**data, **coords}, attrs
 
 
 # ---------------------------------------------------------------------------------------------- writer
-def write(out: RunOutput, folder) -> Path:
+def write(out: RunOutput, folder, figures=None) -> Path:
     """results.nc, summary.json, config.toml, report.md and the figures (fig8.png, fig9.png and, with the
-    comparison models, comparison.png) into folder, each written atomically."""
-    from guf.experiments.figures import draw_run
+    comparison models, comparison.png) into folder, each written atomically. ``figures``: a started
+    guf.plots.DrawingProcess to draw them (default: drawn here)."""
+    from guf.experiments.figures import draw_run, draw_run_parallel
     from guf.experiments.report import run_report
-    from guf.io import atomic_write_json, atomic_write_netcdf, atomic_write_text
+    from guf.plots import DrawingProcess
+    from guf.io import atomic_write_json, atomic_write_netcdf_arrays, atomic_write_text
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_netcdf(folder / "results.nc", out.dataset)
+    worker = figures if figures is not None else DrawingProcess()
+    draw = draw_run_parallel if worker.pid is not None else draw_run
+    worker.submit(draw, {k: v[1] for k, v in out.variables.items()}, out.attrs["sensors"], str(folder))
+    atomic_write_netcdf_arrays(folder / "results.nc", out.variables, out.attrs)
     atomic_write_text(folder / "config.toml", out.config.to_toml())
     atomic_write_json(folder / "summary.json", {"guf_version": __version__, "status": out.status,
                                                 "message": out.message, "run_key": out.config.key(),
                                                 **out.summary, "wall_time_s": out.wall_time_s})
-    figs = draw_run(out.dataset, folder)
+    figs = worker.result()
     atomic_write_text(folder / "report.md", run_report(out.config, out.summary, out.wall_time_s, figs))
     return folder
+
+
+def run_and_write(cfg: ExperimentConfig, folder, progress: bool = False) -> RunOutput:
+    """:func:`run` and :func:`write` into ``folder``, with the figures drawn by a second process that
+    imports matplotlib while this one simulates (guf.plots.DrawingProcess)."""
+    from guf.plots import DrawingProcess
+
+    worker = DrawingProcess().start()
+    try:
+        out = run(cfg, progress=progress)
+        write(out, folder, figures=worker)
+    finally:
+        worker.close()
+    return out

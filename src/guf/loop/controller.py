@@ -68,6 +68,20 @@ def horner(c, x):
 
 
 @njit(cache=True)
+def affine(M, N, x, w):
+    """M x + N w, each row summed in order (the x terms, then the w terms)."""
+    out = np.empty(M.shape[0])
+    for i in range(M.shape[0]):
+        s = 0.0
+        for j in range(x.shape[0]):
+            s += M[i, j] * x[j]
+        for j in range(w.shape[0]):
+            s += N[i, j] * w[j]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
 def linear_controller_update(params, state, x_des, x_hat, z_hat, theta_hat):
     """(state, (phi, f, phi_ff, f_ff, theta_ff)): feedforward plus discrete LTI feedback, one period."""
     phi_ff = horner(params.phi_fit, x_des)
@@ -77,25 +91,8 @@ def linear_controller_update(params, state, x_des, x_hat, z_hat, theta_hat):
     w[0] = x_des - x_hat
     w[1] = th_ff - theta_hat
     w[2] = z_hat
-    Ad, Bd, Cd, Dd = params.Ad, params.Bd, params.Cd, params.Dd
-    xc = state.xc
-    nx = xc.shape[0]
-    u = np.empty(Cd.shape[0])
-    xn = np.empty(nx)
-    for i in range(Cd.shape[0]):
-        s = 0.0
-        for j in range(nx):
-            s += Cd[i, j] * xc[j]
-        for j in range(3):
-            s += Dd[i, j] * w[j]
-        u[i] = s
-    for i in range(nx):
-        s = 0.0
-        for j in range(nx):
-            s += Ad[i, j] * xc[j]
-        for j in range(3):
-            s += Bd[i, j] * w[j]
-        xn[i] = s
+    u = affine(params.Cd, params.Dd, state.xc, w)
+    xn = affine(params.Ad, params.Bd, state.xc, w)
     return LinearControllerState(xn), (phi_ff + u[0], f_ff + u[1], phi_ff, f_ff, th_ff)
 
 

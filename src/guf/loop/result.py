@@ -80,39 +80,43 @@ class LoopResult:
         """k Ts: the control periods' nominal start times (the plant's clock ``t`` agrees to ~1e-11 ms)."""
         return np.arange(self.t.size) * self.Ts
 
-    def to_xarray(self, suffix: str = ""):
-        """The time series as an xarray Dataset in edge units (m/s, rad, rad/ms, Hz, mm), on the nominal time
-        axis; ``suffix`` is appended to every variable name (e.g. ``_linear_model``)."""
-        import xarray as xr
-
+    def variables(self, suffix: str = "") -> tuple[dict, dict]:
+        """The time series in edge units (m/s, rad, rad/ms, Hz, mm) on the nominal time axis, as plain data:
+        ``(data_vars, coords)``, each ``{name: (dims, array, {"units", "long_name"})}``; ``suffix`` is appended
+        to every variable name (e.g. ``_linear_model``). :meth:`to_xarray` is the same as a Dataset."""
         s = suffix
         what = "" if self.model == FULL_MODEL else f", {self.model.replace('_', '-')} model"
-        v = {
-            f"x_dot_set_point{s}": ("time", self.x_des, {"units": "m/s", "long_name": "forward speed set point"}),
-            f"x_dot{s}": ("time", self.state[:, 0], {"units": "m/s", "long_name": f"forward ground speed{what}"}),
-            f"z_dot{s}": ("time", self.state[:, 1], {"units": "m/s", "long_name": f"vertical ground speed (up){what}"}),
-            f"theta{s}": ("time", self.state[:, 2], {"units": "rad",
-                                                    "long_name": f"body pitch (positive nose down){what}"}),
-            f"theta_dot{s}": ("time", self.state[:, 3], {"units": "rad/ms", "long_name": f"body pitch rate{what}"}),
-            f"x_dot_estimate{s}": ("time", self.estimate[:, 0], {"units": "m/s",
-                                                                "long_name": f"forward speed estimate{what}"}),
-            f"z_dot_estimate{s}": ("time", self.estimate[:, 1], {"units": "m/s",
-                                                                "long_name": f"vertical speed estimate{what}"}),
-            f"theta_estimate{s}": ("time", self.estimate[:, 2], {"units": "rad", "long_name":
-                                                                f"pitch estimate (integrated haltere rate){what}"}),
-            f"phi{s}": ("time", self.command[:, 0], {"units": "rad", "long_name": f"mean stroke angle command{what}"}),
-            f"f{s}": ("time", self.command[:, 1] * 1e3, {"units": "Hz",
-                                                        "long_name": f"wingbeat frequency command{what}"}),
-            f"phi_feedforward{s}": ("time", self.command[:, 2], {"units": "rad",
-                                                                "long_name": f"mean stroke feedforward{what}"}),
-            f"f_feedforward{s}": ("time", self.command[:, 3] * 1e3, {"units": "Hz",
-                                                                    "long_name": f"frequency feedforward{what}"}),
-            f"saturated{s}": ("time", self.saturated.astype(np.int8), {"units": "1",
-                                                                      "long_name": f"command clipped{what}"}),
-        }
-        coords = {"time": ("time", self.nominal_time, {"units": "ms",
-                                                       "long_name": "time at the start of a control period"})}
+
+        def var(name, values, units, long_name, dims=("time",)):
+            return f"{name}{s}", (dims, np.asarray(values), {"units": units, "long_name": long_name + what})
+
+        v = dict([
+            var("x_dot_set_point", self.x_des, "m/s", "forward speed set point"),
+            var("x_dot", self.state[:, 0], "m/s", "forward ground speed"),
+            var("z_dot", self.state[:, 1], "m/s", "vertical ground speed (up)"),
+            var("theta", self.state[:, 2], "rad", "body pitch (positive nose down)"),
+            var("theta_dot", self.state[:, 3], "rad/ms", "body pitch rate"),
+            var("x_dot_estimate", self.estimate[:, 0], "m/s", "forward speed estimate"),
+            var("z_dot_estimate", self.estimate[:, 1], "m/s", "vertical speed estimate"),
+            var("theta_estimate", self.estimate[:, 2], "rad", "pitch estimate (integrated haltere rate)"),
+            var("phi", self.command[:, 0], "rad", "mean stroke angle command"),
+            var("f", self.command[:, 1] * 1e3, "Hz", "wingbeat frequency command"),
+            var("phi_feedforward", self.command[:, 2], "rad", "mean stroke feedforward"),
+            var("f_feedforward", self.command[:, 3] * 1e3, "Hz", "frequency feedforward"),
+            var("saturated", self.saturated.astype(np.int8), "1", "command clipped"),
+        ])
+        coords = {"time": (("time",), self.nominal_time, {"units": "ms",
+                                                           "long_name": "time at the start of a control period"})}
         if self.position is not None:
-            v[f"position{s}"] = (("time", "axis"), self.position, {"units": "mm", "long_name": "body CG position, world"})
-            coords["axis"] = ("axis", ["x", "y", "z"], {"long_name": "world axis (x forward, y left, z up)"})
+            k, val = var("position", self.position, "mm", "body CG position, world", dims=("time", "axis"))
+            v[k] = val
+            coords["axis"] = (("axis",), np.array(["x", "y", "z"]), {"units": "1", "long_name":
+                                                                    "world axis (x forward, y left, z up)"})
+        return v, coords
+
+    def to_xarray(self, suffix: str = ""):
+        """The time series as an xarray Dataset (:meth:`variables`)."""
+        import xarray as xr
+
+        v, coords = self.variables(suffix)
         return xr.Dataset(v, coords=coords)
