@@ -154,3 +154,61 @@ def test_custom_gains_reach_the_loop(design):
     other = R.run(C.validate({**base, "controller": {"gains": {"K": 1.2, "ki": 0.01}}})).dataset
     assert np.array_equal(same["x_dot"].values, plain["x_dot"].values)
     assert np.abs(other["theta"].values - plain["theta"].values).max() > 1e-4
+
+
+def _rows(n, quat=(1.0, 0.0, 0.0, 0.0), pos=(0.0, 0.0, 60.0), saturated=False):
+    rows = np.zeros((n, LOG_SIZE))
+    P = LOG.plant.start
+    rows[:, P:P + 3] = pos
+    rows[:, P + 3:P + 7] = quat
+    rows[:, LOG.saturated.start] = 1.0 if saturated else 0.0
+    return rows
+
+
+def test_the_monitor_finds_the_first_loss_of_control():
+    """Each limit of guf.loop.monitor alone, at the first period beyond it."""
+    import math
+
+    from guf.loop.monitor import Envelope, first_loss
+    from guf.vision.scene import make_scene
+
+    env = Envelope(90.0, 200.0, make_scene("corridor"))
+    ok = _rows(10)
+    assert first_loss(env, ok, 1.0, False)[0] == -1
+    rows = _rows(10)
+    a = math.radians(95.0)  # rolled 95 deg from the 6th period on
+    rows[5:, LOG.plant.start + 3:LOG.plant.start + 7] = (math.cos(a / 2), math.sin(a / 2), 0.0, 0.0)
+    i, why, _ = first_loss(env, rows, 1.0, False)
+    assert i == 5 and "roll" in why
+    rows = _rows(10)
+    rows[7:, LOG.plant.start + 2] = -1.0  # below the floor
+    i, why, _ = first_loss(env, rows, 1.0, False)
+    assert i == 7 and "below the floor" in why
+    rows = _rows(300, saturated=True)  # clipped from the start: beyond 200 ms at the 201st period
+    i, why, clipped = first_loss(env, rows[:150], 1.0, False)
+    assert i == -1 and clipped == 150.0
+    i, why, _ = first_loss(env, rows[150:], 1.0, False, saturated_ms=clipped)
+    assert i == 50 and "clipped" in why
+    rows[100, LOG.saturated.start] = 0.0  # one break resets the count: 199 clipped periods follow it
+    assert first_loss(env, rows, 1.0, False)[0] == -1
+
+
+def test_a_roll_kick_in_6_dof_is_lost_control(tmp_path):
+    """The 6-DOF roll-kick config (issue 15) tumbles the fly (it has no lateral control yet): the run stops,
+    keeps what it computed, and ends lost_control with the time and the reason, exit 1."""
+    import json
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "kick.toml"
+    cfg.write_text('name = "kick"\nduration_ms = 1500.0\n[plant]\nsix_dof = true\ninitial_roll_rate_rad_ms = 0.001\n'
+                   '[sensors]\nkind = "ideal"\n[analysis]\nsettle_ms = 1000.0\n')
+    r = subprocess.run([sys.executable, "-m", "guf", "run", str(cfg), "--out", str(tmp_path / "o"), "--no-progress"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1 and "lost control at t = " in r.stderr and "Traceback" not in r.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["status"] == "lost_control" and s["lost_control"] == 1 and 100.0 < s["lost_control_at_ms"] < 1500.0
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "o" / "results.nc") as ds:
+        assert ds.attrs["status"] == "lost_control" and ds["time"].size < 1500 and int(ds["lost_control"]) == 1

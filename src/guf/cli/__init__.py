@@ -252,6 +252,9 @@ def _run_and_write(cfg, out, progress):
     out = out or Path("results") / cfg.name
     res = runner.run_and_write(cfg, out, progress=progress)
     s = res.summary
+    if res.status != "ok":
+        click.echo(f"{cfg.name}: {res.message}; the data up to there are in {out}/", err=True)
+        sys.exit(1)
     a = s.get("after_settle", {})
     step = s.get("step", {}).get("full_model", {})
     rise = step.get("rise_time_ms")
@@ -260,8 +263,6 @@ def _run_and_write(cfg, out, progress):
                f"estimate error {a.get('estimate_error_mean_m_s', float('nan')):+.4f} m/s)"
                + (f", rise {rise:.0f} ms" if rise else "") + f", max |z_dot| {s['max_abs_z_dot_m_s']:.3f} m/s; "
                f"wrote {out}/")
-    if res.status != "ok":
-        sys.exit(1)
 
 
 @run_group.command("config", hidden=True)

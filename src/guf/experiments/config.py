@@ -323,6 +323,10 @@ class AnalysisConfig(_Section):
     settle_ms: Finite = Field(3000.0, ge=0.0, description="tracking errors are measured after this time")
     compare_models: bool = Field(True, description="fly the same controller on the stroke-averaged and the "
                                  "linearised design models too (the paper's Fig. 8 comparison)")
+    max_attitude_deg: Finite = Field(90.0, gt=0.0, le=180.0, description="lost control: |roll| or |pitch| "
+                                     "beyond this (guf.loop.monitor)")
+    max_saturated_ms: Finite = Field(200.0, gt=0.0, le=600000.0, description="lost control: commands clipped "
+                                     "for longer than this without a break")
 
 
 class ExperimentConfig(_Section):

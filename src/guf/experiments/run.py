@@ -44,7 +44,8 @@ SUMMARY_META = {
     "command_saturated_fraction": ("1", "fraction of control periods with the command clipped"),
     "vision_saturated_fraction": ("1", "fraction of control periods with a saturated visual estimate"),
     "t_end_ms": ("ms", "simulated time"),
-    "diverged": ("1", "1 if the run stopped early (diverged), else 0"),
+    "diverged": ("1", "1 if the run stopped early (lost control or diverged), else 0"),
+    "lost_control": ("1", "1 if the fly lost control (attitude, saturated commands or the world left), else 0"),
 }
 SUMMARY_UNITS = {k: u for k, (u, _) in SUMMARY_META.items()}
 
@@ -53,7 +54,7 @@ SUMMARY_UNITS = {k: u for k, (u, _) in SUMMARY_META.items()}
 class RunOutput:
     """A run's results: the full model's LoopResult, the comparison models' (by name), the data of its
     dataset (``variables``: ``{name: (dims, array, attrs)}``, data variables then coordinates; ``attrs``),
-    the summary, the status ("ok" | "diverged") and message, and the wall times (s). ``dataset`` is the same
+    the summary, the status ("ok" | "lost_control" | "diverged") and message, and the wall times (s). ``dataset`` is the same
     as an xarray Dataset (built on first use)."""
 
     config: ExperimentConfig
@@ -210,6 +211,7 @@ class Built:
 
 def build(cfg: ExperimentConfig) -> Built:
     """The blocks of a config: design, controller, reference, plant, sensors, and their start."""
+    from guf.loop.monitor import Envelope
     from guf.loop.sensors import IdealSensors
     from guf.loop.system import ComparisonModel, Loop
     from guf.plant.aero import Aero
@@ -232,14 +234,18 @@ def build(cfg: ExperimentConfig) -> Built:
                        omega_B=(p.initial_roll_rate_rad_ms, 0.0, 0.0))
     sensors = vision_sensor_for(cfg) if cfg.sensors.kind == "vision" else IdealSensors()
     Ts, delay = cfg.controller.control_dt_ms, cfg.controller.haltere_delay_steps
-    loop = Loop(ref, controller, plant, sensors, Ts, delay)
+    an = cfg.analysis
+    env = Envelope(an.max_attitude_deg, an.max_saturated_ms)
+    loop = Loop(ref, controller, plant, sensors, Ts, delay,
+                envelope=Envelope(an.max_attitude_deg, an.max_saturated_ms, cfg.scene.build()))
     models = {}
-    if cfg.analysis.compare_models:
+    if an.compare_models:
         from guf.design.averaged import LongitudinalModel
 
-        models = {"linear": Loop(ref, controller, ComparisonModel.linear(design.lin), IdealSensors(), Ts, delay),
+        models = {"linear": Loop(ref, controller, ComparisonModel.linear(design.lin), IdealSensors(), Ts, delay,
+                                 envelope=env),
                   "averaged": Loop(ref, controller, ComparisonModel.averaged(LongitudinalModel()), IdealSensors(),
-                                   Ts, delay)}
+                                   Ts, delay, envelope=env)}
     return Built(design, loop, loop.initial_state(st), models)
 
 
@@ -263,7 +269,7 @@ def run(cfg: ExperimentConfig, progress: bool = False) -> RunOutput:
     models = {name: simulate(loop, cfg.duration_ms) for name, loop in b.models.items()}
     c3 = time.perf_counter()
     timing = {"setup_s": c1 - c0, **timing, "comparison_models_s": c3 - c2}
-    status = "ok" if res.status == "ok" else "diverged"
+    status = res.status if res.status in ("ok", "lost_control") else "diverged"
     summary = summarise(cfg, res, models, b.design)
     variables, attrs = dataset_variables(cfg, res, models, summary, status, b.loop.plant, b.design)
     timing["total_s"] = time.perf_counter() - c0
@@ -321,7 +327,11 @@ def summarise(cfg: ExperimentConfig, res, models: dict, design) -> dict:
         "vision_saturated_fraction": stat(np.mean, np.asarray(res.extra.get("vision_saturated", []), float)),
         "t_end_ms": float(t.size * cfg.controller.control_dt_ms),
         "diverged": int(res.status != "ok"),
+        "lost_control": int(res.status == "lost_control"),
     }
+    if res.status == "lost_control":
+        out["lost_control_at_ms"] = res.extra["lost_control_at_ms"]
+        out["lost_control_reason"] = res.extra["lost_control_reason"]
     period = 1.0 / design.feedforward(cfg.reference.build()(0.0))[1]
     ref = cfg.reference.build()
     x_final = float(ref(cfg.duration_ms))
@@ -357,7 +367,7 @@ def dataset_variables(cfg: ExperimentConfig, res, models: dict, summary: dict, s
             data[f"{k}_{name}_model"] = (dims, a, attrs)
     for k, (u, long_name) in SUMMARY_META.items():
         val = summary[k]
-        data[k] = ((), np.asarray(np.float64(val) if k != "diverged" else np.int8(val)),
+        data[k] = ((), np.asarray(np.float64(val) if k not in ("diverged", "lost_control") else np.int8(val)),
                    {"units": u, "long_name": long_name})
     attrs = {"Conventions": "CF-1.10", "title": f"guf closed-loop run {cfg.name!r}",
              "source": f"guf {__version__} (Grand Unified Fly re-implementation; Epstein et al., ACC 2007)",

@@ -513,7 +513,7 @@ def combine(p: Plan, out: Path) -> xr.Dataset:
     data = {}
     for k, u in SUMMARY_UNITS.items():
         data[k] = (dims, flat[k].reshape(shape), {"units": u})
-    data["status"] = (dims, status.reshape(shape).astype(str), {"long_name": "ok | diverged | failed"})
+    data["status"] = (dims, status.reshape(shape).astype(str), {"long_name": "ok | lost_control | diverged | failed"})
     data["message"] = (dims, message.reshape(shape).astype(str))
     data["run_key"] = (dims, keys.reshape(shape).astype(str), {"long_name": "result file runs/<key>.nc"})
     data["run_guf_version"] = (dims, versions.reshape(shape).astype(str),

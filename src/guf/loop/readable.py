@@ -16,15 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from guf.loop.monitor import STATUS_LOST_CONTROL, first_loss
 from guf.loop.period import actuate, sense
 from guf.loop.signals import LOG_SIZE
 from guf.loop.system import Loop, LoopState
 from guf.plant.flyplant import PlantState
 
 
-def run_readable(loop: Loop, state: LoopState, n: int, progress=None) -> tuple[LoopState, np.ndarray, int]:
+def run_readable(loop: Loop, state: LoopState, n: int, progress=None):
     """Run up to n control periods from ``state`` (not modified). Returns (state, log (done, LOG_SIZE),
-    status); status 0 is ok, else the plant's reason for stopping (guf.plant.flyplant.STATUS)."""
+    status, stop); status 0 is ok, else the plant's reason for stopping (guf.plant.flyplant.STATUS) or
+    STATUS_LOST_CONTROL, with stop = (time (ms), reason) of the monitor's first violation."""
     kind, fp, mp = loop.plant_kind, loop.full_plant_params, loop.model_params
     ref_p, hal_p, est_p, lim_p = loop.reference.params, loop.haltere, loop.estimator, loop.limits
     ctrl, sensors = loop.controller, loop.sensors
@@ -34,7 +36,7 @@ def run_readable(loop: Loop, state: LoopState, n: int, progress=None) -> tuple[L
     log = np.zeros((n, LOG_SIZE))
     rec = loop.record_buffer()
     meas = (0.0, 0.0, False, False)
-    status, done = 0, 0
+    status, done, stop, clipped = 0, 0, None, 0.0
     for k in range(n):
         if not ideal:
             sen_s, meas = sensors.update(sensors.params, sen_s, (t, y))
@@ -46,6 +48,9 @@ def run_readable(loop: Loop, state: LoopState, n: int, progress=None) -> tuple[L
         done = k + 1
         if progress is not None:
             progress(loop.Ts)
+        i, why, clipped = first_loss(loop.envelope, log[k:k + 1], loop.Ts, loop.is_model, clipped)
+        if status == 0 and i >= 0:
+            status, stop = STATUS_LOST_CONTROL, (round(float(log[k, 0]), 9), why)
         if status != 0:
             break
-    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:done], int(status)
+    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:done], int(status), stop

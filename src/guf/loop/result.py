@@ -25,7 +25,8 @@ class LoopResult:
     t (n,): the plant's clock at each period's start; state (n, 4): true x_dot, z_dot, theta, theta_dot;
     estimate (n, 3): x_hat, z_hat, theta_hat; command (n, 4): phi, f, phi_ff, f_ff (after limits);
     x_des (n,): set point; saturated (n,) bool: command clipped; position (n, 3) mm (full model only);
-    status "ok" or the reason the run stopped; ``log`` the raw rows (guf.loop.signals.LOG);
+    status "ok", "lost_control" (guf.loop.monitor: attitude, saturation or the world left) or the plant's
+    reason for stopping; ``log`` the raw rows (guf.loop.signals.LOG);
     ``final_state`` the loop's state after the last period.
     """
 
@@ -45,8 +46,10 @@ class LoopResult:
     Ts: float = 1.0
 
     @classmethod
-    def from_log(cls, loop, log: np.ndarray, status: int, final_state) -> "LoopResult":
-        """The result of a run of ``loop`` from its log rows and final status (guf.loop.run)."""
+    def from_log(cls, loop, log: np.ndarray, status: int, final_state, stop=None) -> "LoopResult":
+        """The result of a run of ``loop`` from its log rows, final status and, for a run the monitor stopped,
+        ``stop`` = (time (ms), reason) of its first violation (guf.loop.run)."""
+        from guf.loop.monitor import STATUS_LOST_CONTROL
         from guf.conventions import pitch_from_quat
 
         P = LOG.column(log, "plant")
@@ -65,7 +68,11 @@ class LoopResult:
                   col("saturated") > 0.5, position, log=log, final_state=final_state, model=model, Ts=float(loop.Ts))
         res.extra["vision_saturated"] = col("sensor_saturated") > 0.5
         res.extra["sensors"] = getattr(loop.sensors, "name", type(loop.sensors).__name__)
-        if status != 0:
+        if status == STATUS_LOST_CONTROL:
+            res.status = "lost_control"
+            res.message = f"lost control at t = {stop[0]:.1f} ms: {stop[1]}"
+            res.extra["lost_control_at_ms"], res.extra["lost_control_reason"] = stop
+        elif status != 0:
             t_end = float(final_state.plant.t)
             if loop.is_model:
                 res.status = "diverged"

@@ -10,6 +10,7 @@ import numpy as np
 
 from guf.errors import GufError
 from guf.loop.compiled import run_periods
+from guf.loop.monitor import STATUS_LOST_CONTROL, first_loss
 from guf.loop.result import LoopResult
 from guf.loop.signals import LOG_SIZE
 from guf.loop.system import Loop, LoopState, copy_state
@@ -25,8 +26,8 @@ def can_compile(loop: Loop) -> bool:
 
 
 def _stretch(loop: Loop, n: int, progress) -> int:
-    """Periods per compiled call: a vision step (the eye is updated between calls), else all (50 ms with a
-    progress bar)."""
+    """Periods per compiled call: a vision step (the eye is updated between calls), else 50 ms (the monitor
+    and the progress bar are updated between calls)."""
     s = loop.sensors
     if not getattr(s, "compiled", False):
         if getattr(s, "dt", None) is None:
@@ -36,12 +37,12 @@ def _stretch(loop: Loop, n: int, progress) -> int:
             raise GufError(f"the vision step ({s.dt:g} ms) must be a whole number of control periods "
                            f"(Ts = {loop.Ts:g} ms)")
         return int(round(m))
-    return max(1, int(round(50.0 / loop.Ts))) if progress is not None else n
+    return max(1, int(round(50.0 / loop.Ts)))  # the monitor looks at every 50 ms
 
 
 def run_compiled(loop: Loop, state: LoopState, n: int, progress=None, clock: dict | None = None):
     """Run up to n control periods from ``state`` (not modified) in compiled stretches. Returns
-    (state, log (done, LOG_SIZE), status), as guf.loop.readable.run_readable."""
+    (state, log (done, LOG_SIZE), status, stop), as guf.loop.readable.run_readable."""
     if not can_compile(loop):
         raise GufError(f"the compiled loop flies a LinearController; {type(loop.controller).__name__} runs in the "
                        "readable loop (compiled=False)")
@@ -56,7 +57,7 @@ def run_compiled(loop: Loop, state: LoopState, n: int, progress=None, clock: dic
     rec = loop.record_buffer()
     chunk = _stretch(loop, n, progress)
     meas = (0.0, 0.0, False, False)
-    k, status = 0, 0
+    k, status, stop, clipped = 0, 0, None, 0.0
     pc = time.perf_counter
     clock = clock if clock is not None else {}
     clock.setdefault("plant_and_controller_s", 0.0)
@@ -74,12 +75,15 @@ def run_compiled(loop: Loop, state: LoopState, n: int, progress=None, clock: dic
         c2 = pc()
         clock["sensors_s"] += c1 - c0
         clock["plant_and_controller_s"] += c2 - c1
+        i, why, clipped = first_loss(loop.envelope, log[k:k + done], loop.Ts, loop.is_model, clipped)
+        if status == 0 and i >= 0:
+            status, stop = STATUS_LOST_CONTROL, (round(float(log[k + i, 0]), 9), why)
         k += done
         if progress is not None:
             progress(done * loop.Ts)
     if hasattr(sensors, "clock"):
         clock.update(sensors.clock)
-    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:k], int(status)
+    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:k], int(status), stop
 
 
 def simulate(loop: Loop, duration_ms: float, state: LoopState | None = None, compiled: bool | None = None,
@@ -98,14 +102,14 @@ def simulate(loop: Loop, duration_ms: float, state: LoopState | None = None, com
     clock: dict = {}
     c0 = time.perf_counter()
     if use_compiled:
-        final, log, status = run_compiled(loop, state, n, progress, clock)
+        final, log, status, stop = run_compiled(loop, state, n, progress, clock)
     else:
         from guf.loop.readable import run_readable
 
-        final, log, status = run_readable(loop, state, n, progress)
+        final, log, status, stop = run_readable(loop, state, n, progress)
         clock["loop_s"] = time.perf_counter() - c0
         if hasattr(loop.sensors, "clock"):
             clock.update(loop.sensors.clock)
     if timing is not None:
         timing.update(clock)
-    return LoopResult.from_log(loop, log, status, final)
+    return LoopResult.from_log(loop, log, status, final, stop)

@@ -25,6 +25,7 @@ import numpy as np
 from guf.errors import GufError
 from guf.loop.estimator import EstimatorParams, estimator_initial, estimator_params
 from guf.loop.limits import LimitParams, default_limits
+from guf.loop.monitor import Envelope
 from guf.loop.plants import (PLANT_FULL, FullPlantParams, ModelParams, averaged_model_params, linear_model_params)
 from guf.loop.sensors import HaltereParams, IdealSensors, haltere_initial
 from guf.plant.flyplant import METHODS, REC_SIZE, FlyPlant, PlantState
@@ -110,7 +111,8 @@ class Loop:
     controller: any object of the controller protocol (guf.loop.controller); plant: a
     guf.plant.flyplant.FlyPlant or a :class:`ComparisonModel`; sensors: IdealSensors or
     guf.loop.sensors.VisionSensor; Ts: the control period (ms); haltere_delay_steps: whole periods by
-    which the haltere's pitch-rate signal is delayed; limits: the actuation limits.
+    which the haltere's pitch-rate signal is delayed; limits: the actuation limits; envelope: where the fly
+    has lost control (guf.loop.monitor).
     """
 
     reference: Any
@@ -120,6 +122,7 @@ class Loop:
     Ts: float = 1.0
     haltere_delay_steps: int = 0
     limits: LimitParams = field(default_factory=default_limits)
+    envelope: Envelope = field(default_factory=Envelope)
 
     def __post_init__(self):
         if not (isinstance(self.Ts, (int, float)) and math.isfinite(self.Ts) and self.Ts > 0):

@@ -301,6 +301,23 @@ class Scene:
         return SceneArrays(kind, geom, mean, np.array(start, np.int64), np.ascontiguousarray(comp),
                            float(self.background_luminance))
 
+    def first_outside(self, points_mm) -> tuple[int, str]:
+        """The first of the points (n, 3) (mm, world) that is not inside the free space, and which surface it
+        crossed: (index, "below the floor" ...), or (-1, "") when every point is inside."""
+        P = np.asarray(points_mm, float).reshape(-1, 3)
+        first, why = P.shape[0], ""
+        for s in self.surfaces:
+            if isinstance(s, Plane):
+                bad = P @ np.asarray(s.normal, float) - s.offset_mm <= 0.0
+                where = "below" if s.normal[2] > 0.5 else ("above" if s.normal[2] < -0.5 else "through")
+            else:
+                bad = np.hypot(P[:, 0] - s.centre_mm[0], P[:, 1] - s.centre_mm[1]) >= s.radius_mm
+                where = "outside"
+            bad |= ~np.all(np.isfinite(P), axis=1)
+            if bad.any() and int(np.argmax(bad)) < first:
+                first, why = int(np.argmax(bad)), f"{where} the {s.name} of scene {self.name!r}"
+        return (first, why) if first < P.shape[0] else (-1, "")
+
     def check_pose(self, p_W_mm, margin_mm: float = 0.0) -> None:
         """Raise PoseError unless the point p_W_mm (3,) is inside the free space (by more than margin_mm)."""
         p = np.asarray(p_W_mm, float)
