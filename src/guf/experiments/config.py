@@ -36,7 +36,12 @@ def _is_float(t) -> bool:
 
 
 def _float(v):
-    return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+    if isinstance(v, int) and not isinstance(v, bool):
+        try:
+            return float(v)
+        except OverflowError:  # an integer beyond any float: let the field's own check name it
+            return v
+    return v
 
 
 class _Section(BaseModel):
@@ -118,14 +123,23 @@ class EyeConfig(_Section):
         "corridor while the head is level and heads along x (else rings; a 6-DOF plant uses rings throughout), "
         "soft = the accurate rule everywhere (slow), rings/stripe = fast approximate rules")
 
+    @model_validator(mode="after")
+    def _map(self):
+        if self.map != "icosphere":
+            self.build()  # a map file is read and checked now: `guf config check` refuses what a run would
+        return self
+
     def build(self):
-        from guf.vision.eye import Eye
+        from guf.vision.eye import Eye, EyeMapError
 
         if self.map == "icosphere":
             return Eye.icosphere(acceptance_deg=self.acceptance_deg)
         if not Path(self.map).is_file():
-            raise ConfigError(f"eye.map: no eye map file {self.map!r}")
-        return Eye.from_csv(self.map, acceptance_deg=self.acceptance_deg)
+            raise ValueError(f"no eye map file {self.map!r}")
+        try:
+            return Eye.from_csv(self.map, acceptance_deg=self.acceptance_deg)
+        except (EyeMapError, OSError, UnicodeDecodeError) as e:
+            raise ValueError(str(e)) from None
 
 
 class SensorsConfig(_Section):
@@ -400,6 +414,8 @@ def validate(data: dict, source: str = "config") -> ExperimentConfig:
     """An ExperimentConfig from plain data, or a ConfigError naming every bad field."""
     from guf.vision.scene import SceneError
 
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: a config is a table of sections, got {type(data).__name__}")
     try:
         return ExperimentConfig.model_validate(data)
     except ValidationError as e:
@@ -409,11 +425,15 @@ def validate(data: dict, source: str = "config") -> ExperimentConfig:
             if err["type"] == "extra_forbidden":
                 msg = "unknown key"
             msg = msg.removeprefix("Value error, ")
-            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {err['input']!r})" if err["type"] != "extra_forbidden"
+            got = repr(err.get("input"))
+            got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
+            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {got})" if err["type"] != "extra_forbidden"
                                                            and not isinstance(err.get("input"), dict) else ""))
         raise ConfigError(f"{source}: " + "; ".join(lines)) from None
     except SceneError as e:
         raise ConfigError(f"{source}: scene: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: not a config: nested too deeply") from None
 
 
 def loads(text: str, source: str = "config") -> ExperimentConfig:
@@ -422,6 +442,10 @@ def loads(text: str, source: str = "config") -> ExperimentConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{source}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: not a config: its tables or arrays are nested too deeply") from None
+    except ValueError as e:  # e.g. an integer with more digits than Python converts
+        raise ConfigError(f"{source}: not valid TOML: {str(e).splitlines()[0]}") from None
     return validate(data, source)
 
 
@@ -432,7 +456,13 @@ def load(path) -> ExperimentConfig:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"no config file {str(path)!r}")
-    return loads(path.read_text(), source=str(path))
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a TOML file (TOML is UTF-8 text; byte {e.start} is not)") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot be read: {e.strerror}") from None
+    return loads(text, source=str(path))
 
 
 # ---------------------------------------------------------------------- dotted paths

@@ -125,6 +125,10 @@ def sphere_triangulation(directions: np.ndarray, max_edge_deg: float | None = No
 # --------------------------------------------------------------------------
 # the eye
 # --------------------------------------------------------------------------
+#: the fewest and the most receptors an eye map may have (the most: memory of the renderer's per-receptor
+#: work arrays and of the eye's tables, which grow with it)
+MIN_RECEPTORS, MAX_RECEPTORS = 12, 100_000
+
 @dataclass(frozen=True, eq=False)
 class Eye:
     """A compound eye: parameters only (no state).
@@ -186,11 +190,28 @@ class Eye:
             raise EyeMapError(f"eye map {path} is not a CSV of numbers x,y,z: {e}") from None
         if d.shape[1] != 3:
             raise EyeMapError(f"eye map {path} must have 3 columns x,y,z, got {d.shape[1]}")
+        if d.shape[0] < MIN_RECEPTORS or d.shape[0] > MAX_RECEPTORS:
+            raise EyeMapError(f"eye map {path} has {d.shape[0]} directions; an eye has {MIN_RECEPTORS} to "
+                              f"{MAX_RECEPTORS}")
+        bad = ~np.all(np.isfinite(d), axis=1)
+        if bad.any():
+            raise EyeMapError(f"eye map {path}: row {int(np.argmax(bad)) + 1} is not finite")
+        nrm = np.linalg.norm(d, axis=1)
+        off = np.abs(nrm - 1.0) > 1e-3
+        if off.any():
+            i = int(np.argmax(off))
+            raise EyeMapError(f"eye map {path}: row {i + 1} is not a unit vector (norm {nrm[i]:.6g})")
         dup = np.unique(np.round(d, 9), axis=0).shape[0]
         if dup != d.shape[0]:
             raise EyeMapError(f"eye map {path} has {d.shape[0] - dup} duplicate directions")
-        return cls(d, sphere_triangulation(d / np.linalg.norm(d, axis=1, keepdims=True), max_edge_deg),
-                   acceptance_deg, name=path.name)
+        try:
+            pairs = sphere_triangulation(d / nrm[:, None], max_edge_deg)
+        except Exception as e:  # noqa: BLE001 - scipy's QhullError and kin: the directions span no sphere
+            raise EyeMapError(f"eye map {path}: its directions span no sphere (all in one plane?): "
+                              f"{str(e).splitlines()[0]}") from None
+        if pairs.shape[0] == 0:
+            raise EyeMapError(f"eye map {path}: no neighbouring directions (no EMD pairs)")
+        return cls(d, pairs, acceptance_deg, name=path.name)
 
     # derived -------------------------------------------------------------
     @property

@@ -74,6 +74,11 @@ class Grating:
         _check(0 <= self.contrast <= 1, f"Grating.contrast must lie in [0, 1], got {self.contrast}")
 
 
+#: the most sinusoids a noise texture may have (each costs every receptor a term per frame; the tables keep
+#: one coefficient set per component)
+MAX_NOISE_COMPONENTS = 4096
+
+
 @dataclass(frozen=True)
 class Noise:
     """Seeded band-limited random texture: n_components sinusoids, wavelengths log-uniform in the band,
@@ -90,8 +95,10 @@ class Noise:
 
     def __post_init__(self):
         _check(isinstance(self.seed, (int, np.integer)) and self.seed >= 0, f"Noise.seed must be a non-negative integer, got {self.seed!r}")
-        _check(isinstance(self.n_components, (int, np.integer)) and self.n_components >= 1,
-               f"Noise.n_components must be a positive integer, got {self.n_components!r}")
+        _check(isinstance(self.n_components, (int, np.integer)) and not isinstance(self.n_components, bool)
+               and 1 <= self.n_components <= MAX_NOISE_COMPONENTS,
+               f"Noise.n_components must be an integer in [1, {MAX_NOISE_COMPONENTS}] (each is a sinusoid every "
+               f"receptor integrates), got {self.n_components!r}")
         for n in ("contrast_rms", "wavelength_min_mm", "wavelength_max_mm"):
             _finite(f"Noise.{n}", getattr(self, n))
         _check(0 <= self.contrast_rms <= 1, f"Noise.contrast_rms must lie in [0, 1], got {self.contrast_rms}")
@@ -453,6 +460,13 @@ def make_scene(name: str, **params) -> Scene:
         build = SCENES[name]
     except KeyError:
         raise UnknownSceneError(f"unknown scene {name!r}: choose one of {', '.join(sorted(SCENES))}") from None
+    import inspect
+
+    sig = inspect.signature(build)
+    for k, v in params.items():
+        p = sig.parameters.get(k)
+        if isinstance(v, bool) and p is not None and not isinstance(p.default, bool):
+            raise SceneError(f"bad parameters for scene {name!r}: {k} takes a number, got {v!r}")
     try:
         return build(**params)
     except TypeError as e:
