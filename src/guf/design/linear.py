@@ -207,6 +207,10 @@ def envelope(lm: LongitudinalModel, speeds=None) -> Envelope:
     11 steps), each trim started from the previous one, and fit the feedforward of paper eqs. 15-16:
     phi*(v) (rad) and theta*(v) (rad) linear, f*(v) (1/ms) quadratic in v (numpy.polyfit order)."""
     speeds = np.linspace(0.0, 0.5, 11) if speeds is None else np.asarray(speeds, float)
+    if (speeds.ndim != 1 or not np.all(np.isfinite(speeds)) or np.unique(speeds).size < 3
+            or np.ptp(speeds) < 0.01):
+        raise EnvelopeError(f"an envelope needs at least 3 finite speeds spanning 0.01 m/s or more (a quadratic "
+                            f"fit), got {speeds.tolist()[:6]}{' ...' if speeds.size > 6 else ''}")
     trims = []
     guess = None
     for v in speeds:

@@ -98,7 +98,9 @@ class SceneConfig(_Section):
     @classmethod
     def _defaults(cls, data):
         if isinstance(data, dict) and data.get("name", "corridor") == "corridor":
-            data = {**data, "params": {**VISION_CORRIDOR, **(data.get("params") or {})}}
+            params = data.get("params")
+            if params is None or isinstance(params, dict):  # anything else: pydantic names the field
+                data = {**data, "params": {**VISION_CORRIDOR, **(params or {})}}
         return data
 
     @model_validator(mode="after")
