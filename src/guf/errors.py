@@ -11,3 +11,7 @@ class EnvelopeError(GufError):
 
 class NoTrimError(GufError):
     """No trim exists within the actuation limits."""
+
+
+class ResultFolderError(GufError):
+    """An output folder that cannot be written, or that holds files guf did not write (and so is not replaced)."""

@@ -139,3 +139,253 @@ def cached_pickle(folder: str, key: str, compute):
 
     atomic(path, w)
     return value
+
+
+# ------------------------------------------------------------------------------------- whole result sets
+# A command's result set (guf run: results.nc, summary.json, ... ; guf fly: trajectory.nc, trajectory.png) is
+# written into a hidden folder beside the target, ``.NAME.guf-new.PID.RAND``, and swapped in as one: on Linux
+# by one atomic exchange of the two folders (renameat2 RENAME_EXCHANGE), elsewhere by two renames (the old
+# folder aside as ``.NAME.guf-old.PID.RAND``, the new one in); the old set is then removed. A reader sees the
+# old set or the new one, never a mix. Every set carries ``SET_LIST``, the names of its files, so that a later
+# write knows which folders it may replace (docs/experiments.md, "What is written when").
+
+#: the file in every result set that lists the set's files (written last into the hidden folder)
+SET_LIST = ".guf-set.json"
+#: the files guf's commands wrote before result sets carried their list (accepted as a result folder's files)
+KNOWN_RESULT_FILES = frozenset({"results.nc", "summary.json", "config.toml", "report.md", "fig8.png", "fig9.png",
+                                "comparison.png", "trajectory.nc", "trajectory.png"})
+#: a hidden temporary (file or folder) whose writer's process is gone, or that nothing touched for this long
+#: (s; a guard against reused process ids), is stale and removed by the next write beside it
+STALE_AFTER_S = 600.0
+
+
+def _result_folder_error(message: str):
+    """A guf.errors.ResultFolderError (imported here: guf.errors is a module of the same layer)."""
+    from guf.errors import ResultFolderError
+
+    return ResultFolderError(message)
+
+
+def _temp_parts(name: str):
+    """``(target name, "new" | "old", pid)`` of a hidden result-set folder's name, or None."""
+    import re
+
+    m = re.fullmatch(r"\.(.+)\.guf-(new|old)\.(\d+)\.[A-Za-z0-9_]+", name)
+    return (m.group(1), m.group(2), int(m.group(3))) if m else None
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (on this machine)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def _last_touched(path: Path) -> float:
+    """The newest modification time of ``path`` and (a folder) its entries."""
+    times = [path.lstat().st_mtime]
+    if path.is_dir() and not path.is_symlink():
+        for p in path.iterdir():
+            try:
+                times.append(p.lstat().st_mtime)
+            except OSError:
+                pass
+    return max(times)
+
+
+def _stale(path: Path, pid) -> bool:
+    """Whether a hidden temporary is left over: its writer ``pid`` (None: not known) is gone, or it is old."""
+    import time
+
+    try:
+        if pid is not None and not _alive(pid):
+            return True
+        return time.time() - _last_touched(path) > STALE_AFTER_S
+    except FileNotFoundError:
+        return False
+
+
+def _remove(path: Path) -> None:
+    """Remove a file or a folder tree (a few tries: a dying writer may still add a file to the folder)."""
+    import shutil
+
+    if path.is_dir() and not path.is_symlink():
+        for _ in range(5):
+            shutil.rmtree(path, ignore_errors=True)
+            if not path.exists():
+                return
+    else:
+        path.unlink(missing_ok=True)
+
+
+def remove_stale_temporaries(folder) -> list[Path]:
+    """Remove what killed writers left in ``folder``: hidden ``.*.tmp`` files of :func:`atomic` (stale ones:
+    older than :data:`STALE_AFTER_S`, or a writer's pid in the name that is gone) and hidden result-set folders
+    (``.NAME.guf-new|old.PID.RAND``) whose writer is gone. A set moved aside whose target is missing (a writer
+    killed between the two renames of a swap) is put back. Returns the paths removed or restored."""
+    import re
+
+    folder = Path(folder)
+    done = []
+    try:
+        entries = list(folder.iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return done
+    for p in sorted(entries, key=lambda p: p.name):
+        parts = _temp_parts(p.name)
+        if parts is not None:
+            target, kind, pid = parts
+            if not _stale(p, pid):
+                continue
+            if kind == "old" and not (folder / target).exists():
+                try:
+                    os.rename(p, folder / target)  # the old set back: the new one never arrived
+                    done.append(folder / target)
+                    continue
+                except OSError:
+                    pass
+            _remove(p)
+            done.append(p)
+        elif p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file():
+            m = re.search(r"\.(\d+)\.[^.]*\.tmp$|\.(\d+)\.tmp$", p.name)
+            pid = int(m.group(1) or m.group(2)) if m else None
+            if _stale(p, pid if pid is not None and pid > 1 else None):
+                p.unlink(missing_ok=True)
+                done.append(p)
+    return done
+
+
+def check_result_folder(path) -> Path:
+    """``path`` as a folder a result set may be written to (it need not exist yet), or a
+    :class:`guf.errors.ResultFolderError`: a path that is a file, a folder holding files that are not a guf result set's
+    (guf never replaces a folder with files it did not write: a folder qualifies when it is empty, when every file
+    in it is listed in its :data:`SET_LIST`, or, written by a guf older than the list, when it holds results.nc or
+    trajectory.nc and only :data:`KNOWN_RESULT_FILES`), the current folder, a place that is not writable."""
+    path = Path(os.path.abspath(path))
+    if path.is_symlink() or (path.exists() and not path.is_dir()):
+        raise _result_folder_error(f"{path} exists and is not a folder; give a folder for the results")
+    parent = path.parent
+    p = parent
+    while not p.exists():  # the nearest existing ancestor must be a writable folder
+        p = p.parent
+    if not p.is_dir():
+        raise _result_folder_error(f"cannot create {path}: {p} is not a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise _result_folder_error(f"cannot write {path}: {p} is not writable")
+    if path.is_dir():
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise _result_folder_error(f"cannot replace {path}: its folder {parent} is not writable")
+        if Path.cwd().resolve().is_relative_to(path.resolve()):
+            raise _result_folder_error(f"{path} is the current folder or holds it; give a folder below it")
+        names = {n.name for n in path.iterdir() if not (n.name.startswith(".") and n.name.endswith(".tmp"))}
+        try:
+            listed = set(json.loads((path / SET_LIST).read_text())["files"]) | {SET_LIST}
+        except (OSError, ValueError, KeyError, TypeError):  # none: a folder older guf wrote, or not guf's
+            listed = set(KNOWN_RESULT_FILES) if names & {"results.nc", "trajectory.nc"} else set()
+        foreign = sorted(names - listed)
+        if foreign:
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise _result_folder_error(f"{path} holds files that are not a guf result set's "
+                                       f"({', '.join(foreign[:3])}{more}); not replacing it: move them away or "
+                                       f"choose another output folder")
+    return path
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two folders' names in one atomic step (Linux renameat2 RENAME_EXCHANGE); False where the OS or the
+    filesystem cannot (the caller then renames twice)."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    import errno
+
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(a))
+
+
+def _swap_in(new: Path, path: Path, token: str) -> None:
+    """Put the complete set ``new`` at ``path``, the old set there (if any) removed."""
+    if path.is_dir():
+        if _exchange(new, path):
+            _remove(new)  # now the old set
+            return
+        old = path.with_name(f".{path.name}.guf-old.{token}")
+        os.rename(path, old)
+        try:
+            os.rename(new, path)
+        except BaseException:
+            if not path.exists():
+                os.rename(old, path)
+            raise
+        finally:
+            if path.exists():
+                _remove(old)
+    else:
+        os.rename(new, path)
+
+
+class result_folder:
+    """Write a result set whole: ``with result_folder(path) as tmp:`` the files are written into ``tmp``, a
+    hidden folder beside ``path``; when the block ends without an error, the list of the set's files
+    (:data:`SET_LIST`) is written and the folder takes ``path``'s place in one step (the previous set there is
+    removed; an interrupted or failed block leaves the previous set as it was and no temporary folder).
+    ``path`` is checked first (:func:`check_result_folder`), and temporaries that killed writers left beside it
+    are removed (:func:`remove_stale_temporaries`)."""
+
+    def __init__(self, path):
+        self.path = Path(os.path.abspath(path))
+
+    def __enter__(self) -> Path:
+        import secrets
+
+        check_result_folder(self.path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.path.parent)
+        self.token = f"{os.getpid()}.{secrets.token_hex(4)}"
+        self.tmp = self.path.with_name(f".{self.path.name}.guf-new.{self.token}")
+        try:
+            self.tmp.mkdir()
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.tmp, 0o777 & ~umask)
+        except BaseException:
+            _remove(self.tmp)
+            raise
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            _remove(self.tmp)
+            return False
+        try:
+            files = sorted(p.name for p in self.tmp.iterdir()
+                           if not (p.name.startswith(".") and p.name.endswith(".tmp")))
+            atomic_write_json(self.tmp / SET_LIST, {"files": files})
+            check_result_folder(self.path)  # nothing foreign arrived while the set was written
+            _swap_in(self.tmp, self.path, self.token)
+        except BaseException:
+            _remove(self.tmp)
+            raise
+        return False

@@ -134,7 +134,7 @@ def _fly(drawer, model_args, hover, frequency_hz, mean_stroke_deg, pitch_deg, sp
     """guf fly's work, with the figure drawn by ``drawer`` (a started guf.plots.DrawingProcess, or None)."""
     import math
 
-    from guf.io import atomic_write_netcdf_arrays
+    from guf.io import atomic_write_netcdf_arrays, check_result_folder, result_folder
     from guf.plant.forces import cached_hover_trim, check_state
     from guf.plant.flyplant import FlyPlant, initial_state
     from guf.plant.kinematics import WingCommand
@@ -143,6 +143,7 @@ def _fly(drawer, model_args, hover, frequency_hz, mean_stroke_deg, pitch_deg, sp
 
     (coefficients,) = model_args
     check_state(speed_m_s, 0.0, pitch_deg)
+    check_result_folder(out)  # before the work
     model = _model(coefficients, 20)
     if hover:
         trim = cached_hover_trim(model)
@@ -155,13 +156,20 @@ def _fly(drawer, model_args, hover, frequency_hz, mean_stroke_deg, pitch_deg, sp
     # the run as named arrays, written as fly()'s Dataset would be (the same bytes) without importing xarray
     variables, attrs = trajectory_variables(*fly_records(plant, cmd, duration_ms, initial_state(
         velocity_m_s=(speed_m_s, 0.0, 0.0), pitch=pitch), progress=progress))
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_netcdf_arrays(out / "trajectory.nc", variables, attrs)
-    wrote = f"{out / 'trajectory.nc'}"
-    if drawer is not None:
-        drawer.submit(plot_trajectory, {k: a for k, (_, a, _) in variables.items()}, str(out / "trajectory.png"))
-        drawer.result()
-        wrote += f" and {out / 'trajectory.png'}"
+    with result_folder(out) as tmp:  # trajectory.nc and trajectory.png appear together (or the old pair stays)
+        atomic_write_netcdf_arrays(tmp / "trajectory.nc", variables, attrs)
+        wrote = f"{out / 'trajectory.nc'}"
+        if drawer is not None:
+            try:
+                drawer.submit(plot_trajectory, {k: a for k, (_, a, _) in variables.items()},
+                              str(tmp / "trajectory.png"))
+                drawer.result()
+            except BaseException:
+                from guf.experiments.run import stop_drawing
+
+                stop_drawing(drawer)  # before the unfinished set is removed
+                raise
+            wrote += f" and {out / 'trajectory.png'}"
     click.echo(f"{attrs['status_message']}; wrote {wrote}")
     if attrs["status"] != "ok":
         sys.exit(1)

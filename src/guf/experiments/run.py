@@ -382,33 +382,58 @@ def dataset_variables(cfg: ExperimentConfig, res, models: dict, summary: dict, s
 # ---------------------------------------------------------------------------------------------- writer
 def write(out: RunOutput, folder, figures=None) -> Path:
     """results.nc, summary.json, config.toml, report.md and the figures (fig8.png, fig9.png and, with the
-    comparison models, comparison.png) into folder, each written atomically. ``figures``: a started
-    guf.plots.DrawingProcess to draw them (default: drawn here)."""
+    comparison models, comparison.png) into folder, as one set (guf.io.result_folder: written into a hidden
+    folder beside it and swapped in whole, so folder holds the previous set or this one, never a mix; a folder
+    holding other files is refused). ``figures``: a started guf.plots.DrawingProcess to draw them (default:
+    drawn here)."""
     from guf.experiments.figures import draw_run, draw_run_parallel
     from guf.experiments.report import run_report
     from guf.plots import DrawingProcess
-    from guf.io import atomic_write_json, atomic_write_netcdf_arrays, atomic_write_text
+    from guf.io import atomic_write_json, atomic_write_netcdf_arrays, atomic_write_text, result_folder
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     worker = figures if figures is not None else DrawingProcess()
-    draw = draw_run_parallel if worker.pid is not None else draw_run
-    worker.submit(draw, {k: v[1] for k, v in out.variables.items()}, out.attrs["sensors"], str(folder))
-    atomic_write_netcdf_arrays(folder / "results.nc", out.variables, out.attrs)
-    atomic_write_text(folder / "config.toml", out.config.to_toml())
-    atomic_write_json(folder / "summary.json", {"guf_version": __version__, "status": out.status,
-                                                "message": out.message, "run_key": out.config.key(),
-                                                **out.summary, "wall_time_s": out.wall_time_s})
-    figs = worker.result()
-    atomic_write_text(folder / "report.md", run_report(out.config, out.summary, out.wall_time_s, figs))
+    with result_folder(folder) as tmp:
+        try:
+            draw = draw_run_parallel if worker.pid is not None else draw_run
+            worker.submit(draw, {k: v[1] for k, v in out.variables.items()}, out.attrs["sensors"], str(tmp))
+            atomic_write_netcdf_arrays(tmp / "results.nc", out.variables, out.attrs)
+            atomic_write_text(tmp / "config.toml", out.config.to_toml())
+            atomic_write_json(tmp / "summary.json", {"guf_version": __version__, "status": out.status,
+                                                     "message": out.message, "run_key": out.config.key(),
+                                                     **out.summary, "wall_time_s": out.wall_time_s})
+            figs = worker.result()
+            atomic_write_text(tmp / "report.md", run_report(out.config, out.summary, out.wall_time_s, figs))
+        except BaseException:
+            stop_drawing(worker)  # before the unfinished set is removed: no figure arrives after that
+            raise
     return folder
+
+
+def stop_drawing(worker) -> None:
+    """End a guf.plots.DrawingProcess's child at once, drawing or not (an interrupted or failed write)."""
+    import os
+    import signal
+
+    if worker.pid is not None:
+        try:
+            os.kill(worker.pid, signal.SIGKILL)
+        except OSError:
+            pass
+        try:
+            worker.close()
+        except ChildProcessError:  # reaped already (interrupted after result() had waited for it)
+            worker.pid = None
 
 
 def run_and_write(cfg: ExperimentConfig, folder, progress: bool = False) -> RunOutput:
     """:func:`run` and :func:`write` into ``folder``, with the figures drawn by a second process that
-    imports matplotlib while this one simulates (guf.plots.DrawingProcess)."""
+    imports matplotlib while this one simulates (guf.plots.DrawingProcess). ``folder`` is checked before the
+    simulation (guf.io.check_result_folder: a file, an unwritable place or a folder of other files is refused)."""
+    from guf.io import check_result_folder
     from guf.plots import DrawingProcess
 
+    check_result_folder(folder)
     worker = DrawingProcess().start()
     try:
         out = run(cfg, progress=progress)
