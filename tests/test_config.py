@@ -159,8 +159,8 @@ def test_interrupted_write_keeps_the_old_file_and_leaves_no_partial(tmp_path, mo
     with pytest.raises(KeyboardInterrupt):
         atomic_write_netcdf(tmp_path / "results.nc", out.dataset)
     assert (tmp_path / "results.nc").read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["comparison.png", "config.toml", "fig8.png", "fig9.png",
-                                                          "report.md", "results.nc", "summary.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".guf-set.json", "comparison.png", "config.toml", "fig8.png",
+                                                          "fig9.png", "report.md", "results.nc", "summary.json"]
 
 
 def test_cli_runs_a_config_and_refuses_a_bad_one(tmp_path):

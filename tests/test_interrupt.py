@@ -245,3 +245,32 @@ def test_stale_temporaries_are_removed_and_live_ones_kept(tmp_path):
     assert sorted(p.name for p in done) == sorted([dead_new.name, old_tmp.name, "gone"])
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live_new.name, fresh_tmp.name, "gone", "r"])
     assert (tmp_path / "gone" / "results.nc").read_text() == "the old set" and target.is_dir()
+
+
+def test_the_commands_write_whole_sets_and_refuse_other_folders_before_work(tmp_path, capsys, monkeypatch):
+    """guf fly's trajectory.nc and trajectory.png are one set (a --no-plot rerun leaves no old figure); guf run
+    and guf fly refuse a folder of other files with one line, before simulating."""
+    from guf.cli import main
+    from guf.experiments import run as runner
+
+    def cli(args):
+        with pytest.raises(SystemExit) as e:
+            main(args)
+        out = capsys.readouterr()
+        return e.value.code, out.out, out.err
+
+    fly = ["fly", "--duration-ms", "3", "--no-progress", "--out", str(tmp_path / "f")]
+    assert cli(fly)[0] == 0
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [SET_LIST, "trajectory.nc", "trajectory.png"]
+    assert cli(fly + ["--no-plot"])[0] == 0
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [SET_LIST, "trajectory.nc"]
+    (tmp_path / "f" / "notes.txt").write_text("mine")
+    code, _, err = cli(fly)
+    assert code == 2 and err.startswith("guf: error: ") and "(notes.txt); not replacing it" in err
+    assert len(err.strip().splitlines()) == 1
+    monkeypatch.setattr(runner, "run", lambda *a, **k: pytest.fail("simulated before checking the folder"))
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(CONFIG.format(name="c", speed=0.2))
+    code, _, err = cli(["run", str(cfg), "--out", str(tmp_path / "f"), "--no-progress"])
+    assert code == 2 and "(notes.txt); not replacing it" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml", "f"]

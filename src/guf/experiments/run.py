@@ -410,14 +410,31 @@ def write(out: RunOutput, folder, figures=None) -> Path:
     return folder
 
 
+def own_drawing_group(worker):
+    """Put a started guf.plots.DrawingProcess's child in a process group of its own (before it is given work),
+    so that :func:`stop_drawing` ends the processes it forks to draw figures in parallel too. Returns ``worker``."""
+    import os
+
+    if worker.pid is not None:
+        try:
+            os.setpgid(worker.pid, worker.pid)
+        except OSError:  # no process groups, or the child has gone
+            pass
+    return worker
+
+
 def stop_drawing(worker) -> None:
-    """End a guf.plots.DrawingProcess's child at once, drawing or not (an interrupted or failed write)."""
+    """End a guf.plots.DrawingProcess's child (and, with :func:`own_drawing_group`, the processes it forked) at
+    once, drawing or not: an interrupted or failed write, whose unfinished folder is removed next."""
     import os
     import signal
 
     if worker.pid is not None:
         try:
-            os.kill(worker.pid, signal.SIGKILL)
+            if os.getpgid(worker.pid) == worker.pid:
+                os.killpg(worker.pid, signal.SIGKILL)
+            else:
+                os.kill(worker.pid, signal.SIGKILL)
         except OSError:
             pass
         try:
@@ -434,7 +451,7 @@ def run_and_write(cfg: ExperimentConfig, folder, progress: bool = False) -> RunO
     from guf.plots import DrawingProcess
 
     check_result_folder(folder)
-    worker = DrawingProcess().start()
+    worker = own_drawing_group(DrawingProcess().start())
     try:
         out = run(cfg, progress=progress)
         write(out, folder, figures=worker)
