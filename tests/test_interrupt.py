@@ -224,6 +224,28 @@ def test_a_folder_of_other_files_is_not_replaced(tmp_path):
         check_result_folder(tmp_path / "file" / "sub")
     (tmp_path / "empty").mkdir()
     check_result_folder(tmp_path / "empty")
+    (tmp_path / "link").symlink_to(tmp_path / "empty")
+    with pytest.raises(ResultFolderError, match="is a symbolic link"):
+        check_result_folder(tmp_path / "link")
+
+
+def test_the_current_folder_and_unwritable_places_are_refused(tmp_path, monkeypatch):
+    target = _write_set(tmp_path / "r", {"results.nc": "1"})
+    monkeypatch.chdir(target)
+    for p in (".", target, tmp_path):
+        with pytest.raises(ResultFolderError, match="current folder|not a guf result set's"):
+            check_result_folder(p)
+    monkeypatch.chdir(tmp_path)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # root writes anywhere
+            pytest.skip("running as root: every folder is writable")
+        with pytest.raises(ResultFolderError, match="is not writable"):
+            check_result_folder(locked / "new" / "r")
+    finally:
+        locked.chmod(0o700)
 
 
 def test_stale_temporaries_are_removed_and_live_ones_kept(tmp_path):

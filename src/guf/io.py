@@ -270,7 +270,9 @@ def check_result_folder(path) -> Path:
     in it is listed in its :data:`SET_LIST`, or, written by a guf older than the list, when it holds results.nc or
     trajectory.nc and only :data:`KNOWN_RESULT_FILES`), the current folder, a place that is not writable."""
     path = Path(os.path.abspath(path))
-    if path.is_symlink() or (path.exists() and not path.is_dir()):
+    if path.is_symlink():
+        raise _result_folder_error(f"{path} is a symbolic link; give the folder it points to")
+    if path.exists() and not path.is_dir():
         raise _result_folder_error(f"{path} exists and is not a folder; give a folder for the results")
     parent = path.parent
     p = parent
@@ -283,7 +285,11 @@ def check_result_folder(path) -> Path:
     if path.is_dir():
         if not os.access(parent, os.W_OK | os.X_OK):
             raise _result_folder_error(f"cannot replace {path}: its folder {parent} is not writable")
-        if Path.cwd().resolve().is_relative_to(path.resolve()):
+        try:
+            cwd = Path.cwd().resolve()
+        except OSError:  # the current folder was removed
+            cwd = None
+        if cwd is not None and cwd.is_relative_to(path.resolve()):
             raise _result_folder_error(f"{path} is the current folder or holds it; give a folder below it")
         names = {n.name for n in path.iterdir() if not (n.name.startswith(".") and n.name.endswith(".tmp"))}
         try:
