@@ -263,11 +263,14 @@ def test_stale_temporaries_are_removed_and_live_ones_kept(tmp_path):
     moved_aside = tmp_path / f".gone.guf-old.{DEAD_PID}.ef56"  # killed between the two renames of a swap
     moved_aside.mkdir()
     (moved_aside / "results.nc").write_text("the old set")
-    done = remove_stale_temporaries(tmp_path)
-    assert sorted(p.name for p in done) == sorted([dead_new.name, old_tmp.name, "gone"])
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live_new.name, fresh_tmp.name, "gone", "r"])
+    done = remove_stale_temporaries(tmp_path)  # a folder of the user's: guf's hidden folders only
+    assert sorted(p.name for p in done) == sorted([dead_new.name, "gone"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live_new.name, old_tmp.name, fresh_tmp.name,
+                                                                 "gone", "r"])
     assert (tmp_path / "gone" / "results.nc").read_text() == "the old set" and target.is_dir()
-
+    done = remove_stale_temporaries(tmp_path, tmp_files=True)  # a folder only guf writes into: old .tmp files too
+    assert [p.name for p in done] == [old_tmp.name]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live_new.name, fresh_tmp.name, "gone", "r"])
 
 def test_the_commands_write_whole_sets_and_refuse_other_folders_before_work(tmp_path, capsys, monkeypatch):
     """guf fly's trajectory.nc and trajectory.png are one set (a --no-plot rerun leaves no old figure); guf run

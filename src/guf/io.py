@@ -226,13 +226,12 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def remove_stale_temporaries(folder) -> list[Path]:
-    """Remove what killed writers left in ``folder``: hidden ``.*.tmp`` files of :func:`atomic` (stale ones:
-    older than :data:`STALE_AFTER_S`, or a writer's pid in the name that is gone) and hidden result-set folders
-    (``.NAME.guf-new|old.PID.RAND``) whose writer is gone. A set moved aside whose target is missing (a writer
-    killed between the two renames of a swap) is put back. Returns the paths removed or restored."""
-    import re
-
+def remove_stale_temporaries(folder, tmp_files: bool = False) -> list[Path]:
+    """Remove what killed writers left in ``folder``: hidden result-set folders (``.NAME.guf-new|old.PID.RAND``)
+    whose writer is gone and, with ``tmp_files`` (for a folder only guf writes into: a user's folder may hold
+    hidden .tmp files of its own), hidden ``.*.tmp`` files of :func:`atomic` untouched for
+    :data:`STALE_AFTER_S`. A set moved aside whose target is missing (a writer killed between the two renames
+    of a swap) is put back. Returns the paths removed or restored."""
     folder = Path(folder)
     done = []
     try:
@@ -254,10 +253,8 @@ def remove_stale_temporaries(folder) -> list[Path]:
                     pass
             _remove(p)
             done.append(p)
-        elif p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file():
-            m = re.search(r"\.(\d+)\.[^.]*\.tmp$|\.(\d+)\.tmp$", p.name)
-            pid = int(m.group(1) or m.group(2)) if m else None
-            if _stale(p, pid if pid is not None and pid > 1 else None):
+        elif tmp_files and p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file():
+            if _stale(p, None):  # atomic()'s names hold no pid: only its age tells
                 p.unlink(missing_ok=True)
                 done.append(p)
     return done
@@ -357,8 +354,8 @@ class result_folder:
     hidden folder beside ``path``; when the block ends without an error, the list of the set's files
     (:data:`SET_LIST`) is written and the folder takes ``path``'s place in one step (the previous set there is
     removed; an interrupted or failed block leaves the previous set as it was and no temporary folder).
-    ``path`` is checked first (:func:`check_result_folder`), and temporaries that killed writers left beside it
-    are removed (:func:`remove_stale_temporaries`)."""
+    ``path`` is checked first (:func:`check_result_folder`), and the hidden folders that killed writers left
+    beside it are removed (:func:`remove_stale_temporaries`; their .tmp files inside the old set go with it)."""
 
     def __init__(self, path):
         self.path = Path(os.path.abspath(path))
