@@ -196,6 +196,20 @@ def test_result_folder_without_an_atomic_exchange_renames_twice(tmp_path, monkey
     target = _write_set(tmp_path / "r", {"results.nc": "1"})
     _write_set(target, {"results.nc": "2", "summary.json": "{}"})
     assert (target / "results.nc").read_text() == "2" and sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+    real_rename = os.rename
+
+    def another_set_arrives(src, dst):  # between the two renames another writer's set takes the place
+        if ".guf-new." in str(src):
+            real_rename(tmp_path / "other", dst)
+        real_rename(src, dst)
+
+    _write_set(tmp_path / "other", {"results.nc": "other"})
+    monkeypatch.setattr(io.os, "rename", another_set_arrives)
+    with pytest.raises(ResultFolderError, match=r"could not put the new set at .*/r: "):
+        _write_set(target, {"results.nc": "3"})
+    monkeypatch.setattr(io.os, "rename", real_rename)
+    assert (target / "results.nc").read_text() == "other"  # a whole set, the other writer's
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
 
 
 def test_a_folder_of_other_files_is_not_replaced(tmp_path):

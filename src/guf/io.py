@@ -388,6 +388,9 @@ class result_folder:
             atomic_write_json(self.tmp / SET_LIST, {"files": files})
             check_result_folder(self.path)  # nothing foreign arrived while the set was written
             _swap_in(self.tmp, self.path, self.token)
+        except OSError as e:  # e.g. another writer's set arrived at the same moment (without an exchange)
+            _remove(self.tmp)
+            raise _result_folder_error(f"could not put the new set at {self.path}: {e.strerror or e}") from e
         except BaseException:
             _remove(self.tmp)
             raise
