@@ -118,7 +118,7 @@ def _interrupt(sets, work: Path, sig, point: str) -> str:
     proc = _run(sets["new"][0], target)
     try:
         if point == "before":
-            time.sleep(1.0)  # python, guf and numba start, the simulation runs: nothing written yet
+            time.sleep(0.5)  # python, guf and numba start (a whole run takes 1.5 s or more): nothing written yet
             assert _new_folder(work, target, proc.pid) is None and proc.poll() is None
         elif point == "after":
             new_key = next(iter(sets["new"][2]["keys"]))
