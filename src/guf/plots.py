@@ -116,7 +116,8 @@ class DrawingProcess:
             self._value = func(*args)
             return
         blob = pickle.dumps((func, args), protocol=pickle.HIGHEST_PROTOCOL)
-        with os.fdopen(self._w, "wb") as fh:
+        w, self._w = self._w, None  # closed below, whatever happens: close() must not close it again
+        with os.fdopen(w, "wb") as fh:
             fh.write(blob)
 
     def result(self):
@@ -127,7 +128,8 @@ class DrawingProcess:
 
         if self.pid is None:
             return self._value
-        with os.fdopen(self._r, "rb") as fh:
+        r, self._r = self._r, None
+        with os.fdopen(r, "rb") as fh:
             blob = fh.read()
         os.waitpid(self.pid, 0)
         self.pid = None
@@ -143,15 +145,17 @@ class DrawingProcess:
         import os
 
         if self.pid is not None:
+            for fd in (self._w, self._r):  # only the ends still open (submit and result close theirs)
+                if fd is not None:
+                    try:
+                        os.close(fd)
+                    except OSError:
+                        pass
+            self._w = self._r = None
             try:
-                os.close(self._w)
-            except OSError:
+                os.waitpid(self.pid, 0)
+            except ChildProcessError:  # already reaped
                 pass
-            try:
-                os.close(self._r)
-            except OSError:
-                pass
-            os.waitpid(self.pid, 0)
             self.pid = None
 
 
