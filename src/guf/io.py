@@ -2,16 +2,42 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
+
+from guf.errors import GufError
+
+
+class CacheWarning(UserWarning):
+    """A damaged cache entry was found and rebuilt (the message names the entry and what was wrong)."""
+
+
+class CacheDirError(GufError):
+    """The cache folder cannot be used (not a folder, or not writable)."""
 
 
 def cache_dir() -> Path:
     """The folder of guf's caches (fits, designs, hover trims, vision calibrations, eye tables): ``$GUF_CACHE_DIR``,
-    default ``~/.cache/guf``. Every entry in it is keyed by a hash of what it depends on."""
-    return Path(os.environ.get("GUF_CACHE_DIR", Path.home() / ".cache" / "guf"))
+    default ``~/.cache/guf``, created if missing. Every entry in it is keyed by a hash of what it depends on and
+    carries that key and a checksum of its payload (:func:`cached`). A folder that cannot be used (a file,
+    not writable, not creatable) is a :class:`CacheDirError`: guf does not silently compute without its
+    cache, since a sweep would then redo minutes of work per run without notice."""
+    path = Path(os.environ.get("GUF_CACHE_DIR", Path.home() / ".cache" / "guf"))
+    if not path.is_dir():
+        if path.exists() or path.is_symlink():
+            raise CacheDirError(f"cache folder {path} is not a folder (set GUF_CACHE_DIR to a writable folder)")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise CacheDirError(f"cache folder {path} cannot be created ({e.strerror or e}); "
+                                "set GUF_CACHE_DIR to a writable folder") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise CacheDirError(f"cache folder {path} is not writable (set GUF_CACHE_DIR to a writable folder)")
+    return path
 
 
 def atomic(path, write) -> Path:
@@ -119,23 +145,129 @@ def atomic_savefig(path, fig, **kw) -> Path:
     return atomic(path, w)
 
 
-def cached_pickle(folder: str, key: str, compute):
-    """``compute()``'s value, kept in ``cache_dir() / folder / (key + ".pkl")``: read from there when the file
-    is there and whole, else computed and written atomically (a missing, damaged or stale file is replaced).
-    ``key`` must change whenever the value would (a hash of everything it depends on)."""
-    import pickle
+# ---------------------------------------------------------------- cache entries
+#: First line of every cache entry file; the second line is a JSON header {"key", "sha256", "size"}; the
+#: payload's bytes follow.
+ENTRY_MAGIC = b"guf-cache-entry 1\n"
 
-    path = cache_dir() / folder / f"{key}.pkl"
+
+class DamagedEntry(Exception):
+    """A cache entry that is not whole or not the one asked for (the message says what is wrong)."""
+
+
+def digest(data: bytes) -> str:
+    """The checksum of a cache payload: sha256 of its bytes, in hex."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def pack_entry(key: str, payload: bytes) -> bytes:
+    """A cache entry's bytes: :data:`ENTRY_MAGIC`, a one-line JSON header with ``key``, the payload's sha256
+    and its size, then the payload."""
+    head = json.dumps({"key": key, "sha256": digest(payload), "size": len(payload)}, sort_keys=True)
+    return ENTRY_MAGIC + head.encode() + b"\n" + payload
+
+
+def unpack_entry(key: str, blob: bytes) -> bytes:
+    """The payload of an entry made by :func:`pack_entry`; :class:`DamagedEntry` when the entry is empty,
+    cut short, garbled, or another key's."""
+    if not blob:
+        raise DamagedEntry("empty")
+    if not blob.startswith(ENTRY_MAGIC):
+        raise DamagedEntry("not a guf cache entry (garbled or from an older guf)")
+    end = blob.find(b"\n", len(ENTRY_MAGIC))
+    if end < 0:
+        raise DamagedEntry("cut short in its header")
     try:
-        with open(path, "rb") as fh:
-            return pickle.load(fh)
-    except Exception:  # noqa: BLE001 - missing, unreadable, damaged or from an older guf: compute it again
-        pass
-    value = compute()
+        head = json.loads(blob[len(ENTRY_MAGIC):end])
+        want_key, want_sum, size = head["key"], head["sha256"], head["size"]
+    except (ValueError, KeyError, TypeError):
+        raise DamagedEntry("its header is garbled") from None
+    if want_key != key:
+        raise DamagedEntry(f"another key's entry ({str(want_key)[:40]!r})")
+    payload = blob[end + 1:]
+    if len(payload) != size:
+        raise DamagedEntry(f"{len(payload)} bytes of payload instead of {size} (cut short or padded)")
+    if digest(payload) != want_sum:
+        raise DamagedEntry("its payload does not match its checksum (changed or garbled)")
+    return payload
+
+
+def write_entry(path, key: str, payload: bytes) -> Path:
+    """Write ``payload`` as the cache entry ``key`` at ``path``, atomically."""
+    blob = pack_entry(key, payload)
 
     def w(tmp):
         with open(tmp, "wb") as fh:
-            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.write(blob)
 
-    atomic(path, w)
+    return atomic(path, w)
+
+
+def read_entry(path, key: str) -> bytes | None:
+    """The payload of the cache entry ``key`` at ``path``; None when there is no such file;
+    :class:`DamagedEntry` when it is there but unreadable, partial, garbled or another key's."""
+    try:
+        with open(path, "rb") as fh:
+            blob = fh.read()
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        raise DamagedEntry(f"unreadable ({e.strerror or e})") from None
+    return unpack_entry(key, blob)
+
+
+def warn_rebuilt(path, reason: str, stacklevel: int = 3) -> None:
+    """The one-line :class:`CacheWarning` that the cache entry at ``path`` was ``reason`` and is rebuilt."""
+    warnings.warn(CacheWarning(f"cache entry {path} is damaged ({reason}); rebuilding it"), stacklevel=stacklevel)
+
+
+def cached(folder: str, key: str, compute, dump, load, suffix: str = ".entry"):
+    """``compute()``'s value, kept in ``cache_dir() / folder / (key + suffix)`` (``folder`` "" for the cache's
+    top level) as an entry of :func:`pack_entry`: ``dump(value) -> bytes`` makes its payload and
+    ``load(bytes) -> value`` reads it back (any exception of ``load`` marks the payload damaged). An entry
+    that is missing is computed and written atomically; one that is unreadable, partial, garbled, another
+    key's or fails to load is computed again, replaced atomically and reported by one :class:`CacheWarning`.
+    ``key`` must change whenever the value would (a hash of everything it depends on)."""
+    path = cache_dir() / folder / f"{key}{suffix}"
+    try:
+        payload = read_entry(path, key)
+        if payload is not None:
+            try:
+                return load(payload)
+            except Exception as e:  # noqa: BLE001 - whatever a damaged payload makes the loader raise
+                raise DamagedEntry(f"its payload does not load: {type(e).__name__}") from None
+    except DamagedEntry as e:
+        warn_rebuilt(path, str(e))
+    value = compute()
+    write_entry(path, key, dump(value))
     return value
+
+
+def cached_pickle(folder: str, key: str, compute):
+    """:func:`cached` with a pickle payload (``key + ".pkl"`` in ``cache_dir() / folder``): for values only guf
+    writes and reads (designs, fits); the checksum is verified before anything is unpickled."""
+    import pickle
+
+    return cached(folder, key, compute, lambda v: pickle.dumps(v, protocol=pickle.HIGHEST_PROTOCOL),
+                  pickle.loads, suffix=".pkl")
+
+
+def npz_bytes(**arrays) -> bytes:
+    """An npz archive of ``arrays`` in memory (float64 and the like stored exactly), for a cache payload."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def npz_arrays(payload: bytes) -> dict:
+    """The arrays of an npz payload made by :func:`npz_bytes` (no pickles), read whole."""
+    import io
+
+    import numpy as np
+
+    with np.load(io.BytesIO(payload), allow_pickle=False) as z:
+        return {k: np.array(z[k]) for k in z.files}

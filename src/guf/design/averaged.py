@@ -27,7 +27,6 @@ import hashlib
 import itertools
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -38,7 +37,7 @@ from guf._version import __version__
 from guf.plant.aero import body_wrench
 from guf.conventions import G_MM_MS2
 from guf.errors import EnvelopeError
-from guf.io import cache_dir
+from guf.io import cached, npz_arrays, npz_bytes
 from guf.plant.kinematics import COMMAND_LIMITS, WingCommand
 from guf.plant.model import FlyModel, wingbeat_means
 
@@ -194,24 +193,27 @@ def load_or_build_fit(model: FlyModel, grid: FitGrid = FitGrid(), pitch_damping:
                       use_cache: bool = True) -> StrokeAveragedFit:
     """The fit for ``model``, from the disk cache when its parameter hash matches."""
     key = fit_key(model, grid, pitch_damping)
-    path = cache_dir() / f"stroke_averaged_{key}.npz"
-    if use_cache and path.exists():
-        try:
-            z = np.load(path, allow_pickle=False)
-            rep = json.loads(str(z["report"]))
-            rep["from_cache"] = True
-            return StrokeAveragedFit(z["exps"], z["center"], z["half"], z["coef"], z["cg_coef"], rep, key,
-                                     pitch_damping)
-        except (OSError, KeyError, ValueError):
-            pass  # unreadable cache entry: rebuild it
-    fit = build_fit(model, grid, pitch_damping)
-    if use_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, exps=fit.exps, center=fit.center, half=fit.half, coef=fit.coef, cg_coef=fit.cg_coef,
-                 report=json.dumps(fit.report))
-        os.replace(tmp, path)
-    fit.report["from_cache"] = False
+    if not use_cache:
+        fit = build_fit(model, grid, pitch_damping)
+        fit.report["from_cache"] = False
+        return fit
+    built = []
+
+    def compute():
+        built.append(build_fit(model, grid, pitch_damping))
+        return built[0]
+
+    def dump(fit):
+        return npz_bytes(exps=fit.exps, center=fit.center, half=fit.half, coef=fit.coef, cg_coef=fit.cg_coef,
+                         report=json.dumps(fit.report))
+
+    def load(payload):
+        z = npz_arrays(payload)
+        rep = json.loads(str(z["report"]))
+        return StrokeAveragedFit(z["exps"], z["center"], z["half"], z["coef"], z["cg_coef"], rep, key, pitch_damping)
+
+    fit = cached("", f"stroke_averaged_{key}", compute, dump, load, suffix=".npz")
+    fit.report["from_cache"] = not built
     return fit
 
 

@@ -384,28 +384,25 @@ def discretised_matrices(design: ControllerDesign, dt: float, method: str = "tus
     this module; the cached matrices are the computed ones bit for bit (npz stores float64 exactly)."""
     import hashlib
     import inspect
-    import os
     import sys
     from importlib.metadata import version
 
-    from guf.io import cache_dir
+    from guf.io import cached, npz_arrays, npz_bytes
 
     blob = np.array([design.K, design.z, design.p, design.ki, design.kz, *np.asarray(design.d, float), float(dt)])
     h = hashlib.sha256(blob.tobytes() + f"|{method}|{version('control')}|".encode()
                        + inspect.getsource(sys.modules[__name__]).encode()).hexdigest()[:20]
-    path = cache_dir() / "controllers" / f"discrete_{h}.npz"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return tuple(np.array(z[k]) for k in ("A", "B", "C", "D"))
-    except Exception:  # noqa: BLE001 - missing, unreadable or damaged: compute it (and replace the file)
-        pass
-    sysd = discretise(design, dt, method)
-    mats = tuple(np.ascontiguousarray(np.asarray(getattr(sysd, k), dtype=float)) for k in "ABCD")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, A=mats[0], B=mats[1], C=mats[2], D=mats[3])
-    os.replace(tmp, path)
-    return mats
+
+    def compute():
+        sysd = discretise(design, dt, method)
+        return tuple(np.ascontiguousarray(np.asarray(getattr(sysd, k), dtype=float)) for k in "ABCD")
+
+    def load(payload):
+        z = npz_arrays(payload)
+        return tuple(z[k] for k in "ABCD")
+
+    return cached("controllers", f"discrete_{h}", compute, lambda m: npz_bytes(**dict(zip("ABCD", m))), load,
+                  suffix=".npz")
 
 
 def tf_matrix_to_ss(num, den):

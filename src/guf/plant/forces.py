@@ -186,23 +186,21 @@ def _trim_from_json(d: dict) -> HoverTrim:
 def cached_hover_trim(model: FlyModel, n_phase: int = 200, x0=(0.215, 0.0, 0.0), use_cache: bool = True) -> HoverTrim:
     """:func:`hover_trim`, solved once and kept in ``guf.io.cache_dir()`` as ``hover_trim_<key>.json``
     (key: :func:`hover_trim_key`). The entry stores every float exactly (JSON round-trips float64), so a
-    cached trim equals a fresh one bit for bit; an unreadable or damaged entry is solved again and replaced."""
-    from guf.io import atomic_write_text, cache_dir
+    cached trim equals a fresh one bit for bit; the entry carries its key and the payload's checksum
+    (:func:`guf.io.cached`), and a damaged one is solved again and replaced, with a warning."""
+    from guf.io import cached
 
     if not use_cache:
         return hover_trim(model, n_phase=n_phase, x0=x0)
-    path = cache_dir() / f"hover_trim_{hover_trim_key(model, n_phase, x0)}.json"
-    try:
-        return _trim_from_json(json.loads(path.read_text()))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass  # missing, or damaged: solve it and write the entry anew
-    trim = hover_trim(model, n_phase=n_phase, x0=x0)
-    entry = {"found": trim.found, "frequency": trim.frequency, "mean_stroke": trim.mean_stroke, "pitch": trim.pitch,
-             "force_residual_W": trim.force_residual_W.tolist(), "moment_residual": trim.moment_residual.tolist(),
-             "message": trim.message, "units": "frequency 1/ms, angles rad, force residual / weight, moment "
-             + UNITS["moment"], "guf_version": __version__}
-    try:
-        atomic_write_text(path, json.dumps(entry, indent=2))
-    except OSError:
-        pass  # a read-only cache folder: the trim is still right, only not kept
-    return trim
+
+    def dump(trim):
+        entry = {"found": trim.found, "frequency": trim.frequency, "mean_stroke": trim.mean_stroke,
+                 "pitch": trim.pitch, "force_residual_W": trim.force_residual_W.tolist(),
+                 "moment_residual": trim.moment_residual.tolist(), "message": trim.message,
+                 "units": "frequency 1/ms, angles rad, force residual / weight, moment " + UNITS["moment"],
+                 "guf_version": __version__}
+        return json.dumps(entry, indent=2).encode()
+
+    key = hover_trim_key(model, n_phase, x0)
+    return cached("", f"hover_trim_{key}", lambda: hover_trim(model, n_phase=n_phase, x0=x0), dump,
+                  lambda payload: _trim_from_json(json.loads(payload)), suffix=".json")

@@ -139,33 +139,101 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     return h.hexdigest()[:16]
 
 
+#: The manifest of a cached calibration folder: a cache entry (:func:`guf.io.write_entry`) keyed by the
+#: calibration key, whose payload is JSON {file name: sha256 of its bytes} of every file in the folder.
+MANIFEST = "manifest.entry"
+
+
+def write_manifest(folder, key: str) -> None:
+    """Write ``folder``'s :data:`MANIFEST` (every file's checksum, under ``key``), atomically and last."""
+    from guf.io import digest, write_entry
+
+    folder = Path(folder)
+    files = {f.name: digest(f.read_bytes()) for f in sorted(folder.iterdir()) if f.is_file() and f.name != MANIFEST}
+    write_entry(folder / MANIFEST, key, json.dumps(files, sort_keys=True).encode())
+
+
+def check_manifest(folder, key: str) -> str | None:
+    """None when the calibration folder is whole and ``key``'s (its manifest names every file with its
+    checksum), else what is wrong (one line). ``guf.io.DamagedEntry`` never escapes."""
+    from guf.io import DamagedEntry, digest, read_entry
+
+    folder = Path(folder)
+    try:
+        payload = read_entry(folder / MANIFEST, key)
+        if payload is None:
+            return "no manifest (partial, or from an older guf)"
+        files = json.loads(payload)
+        if not isinstance(files, dict) or "calibration.json" not in files:
+            return "its manifest lists no calibration"
+    except (DamagedEntry, ValueError) as e:
+        return f"manifest: {e}"
+    for name, want in files.items():
+        try:
+            got = digest((folder / name).read_bytes())
+        except OSError:
+            return f"{name} is missing or unreadable"
+        if got != want:
+            return f"{name} does not match its checksum (changed, cut short or garbled)"
+    return None
+
+
 def cached(eye: Eye | None = None, scene=None, emd: EMDParams = EMDParams(), render_method: str = "auto"):
     """The calibration of (eye, scene, EMDs, render method), computed once and kept in $GUF_CACHE_DIR:
-    (m_x, m_z, fit_x, fit_z, forward sweep dict)."""
-    from guf.io import cache_dir
+    (m_x, m_z, fit_x, fit_z, forward sweep dict). The folder carries a :data:`MANIFEST` (its key and every
+    file's checksum); a folder that is partial, damaged or another key's is calibrated again and replaced
+    whole (one ``guf.io.CacheWarning``)."""
+    import os
+    import shutil
+    import uuid
+
+    from guf.io import cache_dir, warn_rebuilt
 
     eye = eye or Eye.icosphere()
     scene = scene if scene is not None else corridor_for_vision()
-    folder = cache_dir() / f"vision_calibration_{calibration_key(eye, scene, emd, render_method)}"
-    if not (folder / "calibration.json").exists():
-        # calibrate beside it and move it into place in one rename: concurrent workers never read half a folder
-        import os
-        import shutil
-        import uuid
+    key = calibration_key(eye, scene, emd, render_method)
+    folder = cache_dir() / f"vision_calibration_{key}"
 
-        tmp = folder.with_name(f".{folder.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
-        try:
-            calibrate(tmp, eye=eye, emd=emd, scene=scene, figures=False, render_method=render_method)
+    def whole():
+        """The loaded calibration if the folder is whole, else what is wrong with it (a str)."""
+        problem = check_manifest(folder, key)
+        if problem is None:
             try:
-                os.rename(tmp, folder)
-            except OSError:  # another process got there first: its calibration is the same
-                if not (folder / "calibration.json").exists():
-                    raise
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    mx, mz, fit_x, fit_z = load(folder)
-    sweep = json.loads((folder / "calibration.json").read_text())["forward_sweep"]
-    return mx, mz, fit_x, fit_z, sweep
+                mx, mz, fit_x, fit_z = load(folder)
+                return mx, mz, fit_x, fit_z, json.loads((folder / "calibration.json").read_text())["forward_sweep"]
+            except Exception as e:  # noqa: BLE001 - a checksummed file that does not load: rebuild it
+                problem = f"does not load: {type(e).__name__}"
+        return problem
+
+    got = whole() if folder.exists() else "missing"
+    if not isinstance(got, str):
+        return got
+    if got != "missing":
+        warn_rebuilt(folder, got)
+    # calibrate beside it and move it into place by renames: concurrent workers never read half a folder
+    tag = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp = folder.with_name(f".{folder.name}.{tag}.tmp")
+    old = folder.with_name(f".{folder.name}.{tag}.old")
+    try:
+        calibrate(tmp, eye=eye, emd=emd, scene=scene, figures=False, render_method=render_method)
+        write_manifest(tmp, key)
+        if folder.exists() and isinstance(whole(), str):
+            try:  # still damaged: move it aside (another process may just have replaced it)
+                os.rename(folder, old)
+            except OSError:
+                pass
+        try:
+            os.rename(tmp, folder)
+        except OSError:  # another process got there first: its calibration is the same
+            if isinstance(whole(), str):
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
+    got = whole()
+    if isinstance(got, str):
+        raise RuntimeError(f"vision calibration {folder} is damaged right after it was written ({got})")
+    return got
 
 
 def load(folder) -> tuple[MatchedFilter, MatchedFilter, VelocityFit, VelocityFit]:

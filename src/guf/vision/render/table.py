@@ -341,14 +341,34 @@ class CorridorTable:
         out[:, 2::2] = T.imag
         return out
 
-    def _load(self, f: Path):
-        if f.is_file():
+    def _node_key(self, k: int, m: int) -> str:
+        """The cache key of node (k, m): the table's key and the node's indices."""
+        return f"{self.key}/{k}_{m}"
+
+    def _load(self, f: Path, warn: bool = True):
+        """Node file ``f``'s array (a cache entry of :func:`guf.io.write_entry` holding .npy bytes), or None
+        when it is missing or damaged (cut short, garbled, another node's, wrong shape or not finite: a
+        CacheWarning then unless ``warn`` is False, and the caller recomputes and replaces it)."""
+        import io
+
+        from guf.io import DamagedEntry, read_entry, warn_rebuilt
+
+        k, m = (int(x) for x in f.stem.split("_"))
+        try:
+            payload = read_entry(f, self._node_key(k, m))
+            if payload is None:
+                return None
             try:
-                a = np.load(f)
-                if a.shape == (self.n, self.width) and np.all(np.isfinite(a)):
-                    return a
-            except (OSError, ValueError):
-                pass  # a damaged entry is recomputed
+                a = np.load(io.BytesIO(payload), allow_pickle=False)
+            except Exception as e:  # noqa: BLE001 - whatever a damaged payload makes numpy raise
+                raise DamagedEntry(f"its payload does not load: {type(e).__name__}") from None
+            if a.shape != (self.n, self.width) or a.dtype != np.float64 or not np.all(np.isfinite(a)):
+                raise DamagedEntry(f"an array of shape {a.shape} and dtype {a.dtype}, not a finite "
+                                   f"({self.n}, {self.width}) float64 node")
+            return a
+        except DamagedEntry as e:
+            if warn:
+                warn_rebuilt(f, str(e))
         return None
 
     def _load_or_compute(self, k: int, m: int) -> np.ndarray:
@@ -371,7 +391,7 @@ class CorridorTable:
         try:
             if lk is not None:
                 fcntl.flock(lk, fcntl.LOCK_EX)
-                a = self._load(f)
+                a = self._load(f, warn=False)  # damage was reported by the first look
                 if a is not None:
                     return a
             return self._compute_and_store(k, m, f)
@@ -382,16 +402,13 @@ class CorridorTable:
     def _compute_and_store(self, k: int, m: int, f: Path) -> np.ndarray:
         a = self.compute_node(k, m)
         self.built += 1
-        from guf.io import atomic
+        import io
 
-        def w(tmp):
-            with open(tmp, "wb") as fh:
-                np.save(fh, a)
+        from guf.io import write_entry
 
-        try:
-            atomic(f, w)
-        except OSError:
-            pass  # a read-only cache still renders
+        buf = io.BytesIO()
+        np.save(buf, a)
+        write_entry(f, self._node_key(k, m), buf.getvalue())
         return a
 
     def ensure(self, nodes) -> None:
