@@ -95,7 +95,7 @@ def test_cached_hover_trim_is_the_trim_bit_for_bit_and_survives_a_damaged_entry(
         path.write_text(damage)
         _same_trim(cached_hover_trim(model), fresh)  # solved again ...
         _same_trim(cached_hover_trim(model), fresh)  # ... and the entry replaced by a good one
-    assert path.read_text().startswith("{") and '"found": true' in path.read_text()
+    assert path.read_text().startswith("guf-cache-entry") and '"found": true' in path.read_text()  # a whole entry
 
 
 def test_hover_trim_key_follows_the_model_and_the_solver_inputs():
