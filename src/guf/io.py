@@ -62,7 +62,7 @@ def atomic(path, write) -> Path:
 
 def atomic_write_text(path, text: str) -> Path:
     def w(tmp):
-        with open(tmp, "w") as fh:
+        with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())

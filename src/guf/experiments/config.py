@@ -518,7 +518,7 @@ def _toml_value(v) -> str:
             raise ConfigError(f"cannot write a non-finite number {v!r} to TOML")
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return json.dumps(v, ensure_ascii=False)  # TOML is UTF-8: no JSON surrogate escapes
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
