@@ -527,3 +527,96 @@ class result_folder:
             _remove(self.tmp)
             raise
         return False
+
+
+# ---------------------------------------------------------------------- output paths, checked before work
+#: the longest name a config or sweep may carry (it becomes a folder name)
+MAX_NAME_CHARS = 100
+
+
+def name_problem(name) -> str | None:
+    """Why ``name`` is not a safe file name (one path component inside the results folder), or None.
+
+    Safe: a non-empty str of at most MAX_NAME_CHARS printable characters, without path separators
+    (``/``, ``\\``), not starting with a dot (so neither ``.`` nor ``..`` nor a hidden file)."""
+    if not isinstance(name, str):
+        return f"must be a string, got {type(name).__name__}"
+    if not name:
+        return "must not be empty"
+    if len(name) > MAX_NAME_CHARS:
+        return f"must be at most {MAX_NAME_CHARS} characters, got {len(name)}"
+    if "/" in name or "\\" in name or (os.altsep and os.altsep in name):
+        return f"{name!r} must be a plain file name, without path separators"
+    if name.startswith("."):
+        return f"{name!r} must not start with a dot"
+    if not name.isprintable():
+        return f"{name!r} must hold printable characters only"
+    if name != name.strip():
+        return f"{name!r} must not start or end with white space"
+    return None
+
+
+class OutputPathError(GufError):
+    """An output folder or figure path guf cannot write (raised before any work: bad input)."""
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while not os.path.lexists(p):
+        if p.parent == p:
+            break
+        p = p.parent
+    return p
+
+
+def _check_writable_folder(folder: Path, what: str) -> None:
+    """``folder`` exists and is a folder this process can create files in (probed with a temporary file,
+    which also catches read-only filesystems and root's blind spots of os.access)."""
+    if not folder.is_dir():
+        raise OutputPathError(f"{what} {str(folder)!r} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".guf-probe.", suffix=".tmp", dir=folder)
+    except OSError as e:
+        raise OutputPathError(f"{what}: cannot write in {str(folder)!r} ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_output_folder(path, what: str = "output folder") -> Path:
+    """Check, before any work, that ``path`` can be the output folder: an existing folder this process can
+    write in, or a path whose nearest existing ancestor is one (the folder is created later). Raises
+    OutputPathError naming the problem: an existing file, a path through a file, no permission. Creates
+    nothing."""
+    path = Path(path)
+    if os.path.lexists(path) and not path.is_dir():
+        raise OutputPathError(f"{what} {str(path)!r} is a file, not a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise OutputPathError(f"{what} {str(path)!r} passes through {str(base)!r}, which is not a folder")
+    _check_writable_folder(base, what)
+    return path
+
+
+def figure_formats() -> set:
+    """The figure file extensions (without the dot) matplotlib can write here: its backends' registry
+    (``FigureCanvasBase.get_supported_filetypes``; imports matplotlib, not pyplot)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return set(FigureCanvasBase.get_supported_filetypes())
+
+
+def check_figure_path(path, what: str = "figure") -> Path:
+    """Check, before any work, that a figure can be written to ``path``: not a folder, an extension
+    matplotlib knows (none: png, as atomic_savefig writes), and a writable folder to put it in. Raises
+    OutputPathError naming the problem. Creates nothing."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"{what} {str(path)!r} is a folder; give a file name such as {str(path / 'figure.png')!r}")
+    ext = path.suffix.lstrip(".").lower()
+    if ext:
+        known = figure_formats()
+        if ext not in known:
+            raise OutputPathError(f"{what} {str(path)!r}: matplotlib cannot write .{ext} files (it writes "
+                                  + ", ".join(sorted(known)) + ")")
+    check_output_folder(path.parent, what=f"{what}'s folder")
+    return path

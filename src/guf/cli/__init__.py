@@ -18,11 +18,49 @@ from guf.errors import GufError
 COEF_SETS = click.Choice(["fmech", "dickinson1999"])
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+class _EndOfInput(Exception):
+    """An EOFError raised by a command (a file or stream that ended early), kept apart from click's Abort
+    (click turns EOFError into Abort, which guf reports as an interruption)."""
+
+
+class _App(click.Group):
+    """The top-level group: a command's EOFError reaches the edge as _EndOfInput, not as click's Abort."""
+
+    def invoke(self, ctx):
+        """Invoke the group and its command, an EOFError re-raised as _EndOfInput (chained)."""
+        try:
+            return super().invoke(ctx)
+        except EOFError as e:
+            raise _EndOfInput(str(e) or "unexpected end of input") from e
+
+
+#: the edge's switches for this invocation (set by the top-level group's options)
+_EDGE = {"debug": False}
+
+
+@click.group(cls=_App, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, "--version", prog_name="guf", message="%(prog)s %(version)s")
-def app():
+@click.option("--debug", is_flag=True, help="Show the traceback of an error instead of its one-line message.")
+def app(debug):
     """guf: closed-loop fruit-fly flight on a re-implementation of the Grand Unified Fly
     (Epstein et al., ACC 2007). Units at this edge: Hz, degrees, m/s, ms, mm."""
+    _EDGE["debug"] = debug
+
+
+def _check_out(path, what="--out"):
+    """Check an output folder before any work (guf.io.check_output_folder); the path."""
+    from guf.io import check_output_folder
+
+    return check_output_folder(path, what=what)
+
+
+def _check_plot(path, what="--plot"):
+    """Check a figure path before any work (guf.io.check_figure_path); the path (None stays None)."""
+    if path is None:
+        return None
+    from guf.io import check_figure_path
+
+    return check_figure_path(path, what=what)
 
 
 @app.group()
@@ -118,6 +156,7 @@ def fly_cmd(duration_ms, frequency_hz, mean_stroke_deg, pitch_deg, speed_m_s, ho
 
     if not (math.isfinite(duration_ms) and 0 < duration_ms <= 600000):
         raise EnvelopeError(f"duration_ms={duration_ms:g} must be in (0, 600000]")
+    _check_out(out)
     drawer = DrawingProcess().start() if plot else None  # imports matplotlib while the fly flies
     try:
         _fly(drawer, model_args=(coefficients,), hover=hover, frequency_hz=frequency_hz,
@@ -190,6 +229,7 @@ def trim_cmd(speed_m_s, as_json, plot, pitch_damping):
     """Trim and linearise the stroke-averaged design model at a forward speed (paper eqs. 10-11)."""
     from guf.design.linear import linearisation_at
 
+    _check_plot(plot)
     lin = linearisation_at(_design_model(pitch_damping), speed_m_s)
     d = lin.to_dict()
     if plot is not None:
@@ -219,6 +259,7 @@ def envelope_cmd(as_json, plot, max_speed_m_s, points):
 
     from guf.design.linear import envelope
 
+    _check_plot(plot)
     env = envelope(_design_model(), np.linspace(0.0, max_speed_m_s, points))
     if plot is not None:
         from guf.plots import plot_envelope
@@ -257,7 +298,7 @@ def _run_and_write(cfg, out, progress):
     """Run a config, write its folder and print its one-line outcome (the one door of every experiment)."""
     from guf.experiments import run as runner
 
-    out = out or Path("results") / cfg.name
+    out = _check_out(out or Path("results") / cfg.name)
     res = runner.run_and_write(cfg, out, progress=progress)
     s = res.summary
     if res.status != "ok":
@@ -326,8 +367,12 @@ def sweep_cmd(sweep_file, out, workers, scheduler, shared_fs, progress):
     """Run a sweep of configs on Dask; reruns compute only the missing runs. Writes runs/, sweep.nc, sweep.png."""
     from guf.experiments.sweep import load_spec, run_sweep
 
+    from guf.experiments.sweep import check_scheduler_address
+
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     spec, folder = load_spec(sweep_file)
-    out = out or Path("results") / "sweeps" / spec.name
+    out = _check_out(out or Path("results") / "sweeps" / spec.name)
     res = run_sweep(spec, out, folder=folder, workers=workers, scheduler=scheduler, progress=progress,
                     log=lambda m: click.echo(m, err=True), shared_fs=shared_fs)
     d = res.to_dict()
@@ -434,6 +479,7 @@ def report_forces(out, coefficients):
     """Hover trims for both coefficient sets, force breakdowns and figures."""
     from guf.experiments.forces_report import forces_report
 
+    _check_out(out)
     s = forces_report(out, model=_model(coefficients, 20))
     for cs, d in s["coefficient_sets"].items():
         h = d["hover_trim"]
@@ -459,7 +505,10 @@ def vision_calibrate(out, eye_map, acceptance_deg, tau_ms):
     from guf.vision.emd import EMDParams
     from guf.vision.eye import Eye
 
-    eye = Eye.from_csv(eye_map, acceptance_deg=acceptance_deg) if eye_map else Eye.icosphere(acceptance_deg=acceptance_deg)
+    from guf.cli.eye import load_eye_map
+
+    _check_out(out)
+    eye = load_eye_map(eye_map, acceptance_deg) if eye_map else Eye.icosphere(acceptance_deg=acceptance_deg)
     r = calibrate(out, eye=eye, emd=EMDParams(tau=tau_ms))
     click.echo(f"forward fit a={r['fit_x']['a']:.4f} b={r['fit_x']['b']:.3f} (monotonic to {r['fit_x']['v_max_m_s']:.3f} m/s); "
                f"largest error near 0.25 m/s {r['max_error_near_operating_point_m_s']:.4f} m/s; "
@@ -480,23 +529,69 @@ _register_vision()
 FAST_EXIT = frozenset({"run", "fly"})
 
 
+#: OS errors that name a path the user gave (bad input, exit 2); other OS errors (a full disk, an I/O error)
+#: are a run that failed (exit 1)
+_INPUT_OS_ERRORS = (FileNotFoundError, FileExistsError, PermissionError, IsADirectoryError, NotADirectoryError)
+
+
+def _one_line(text) -> str:
+    """``text`` on one line (white space runs, newlines included, become one space)."""
+    return " ".join(str(text).split())
+
+
+def _os_message(e: OSError) -> str:
+    """An OSError as 'reason: path' (the errno prefix dropped)."""
+    names = [str(f) for f in (e.filename, e.filename2) if f is not None]
+    reason = e.strerror or type(e).__name__
+    return f"{reason}: " + " -> ".join(repr(n) for n in names) if names else f"{reason} ({e})"
+
+
+def _classify(e: BaseException) -> tuple[str, int]:
+    """The one-line message and the exit code of an exception that reached the edge."""
+    if isinstance(e, click.ClickException):
+        return e.format_message(), e.exit_code or 2
+    if isinstance(e, _EndOfInput):
+        return f"a file or input ended unexpectedly (EOFError: {e})", 1
+    if isinstance(e, GufError):
+        return str(e), 2
+    if isinstance(e, UnicodeDecodeError):
+        return f"not UTF-8 text ({e.reason} at byte {e.start}; {e.encoding} codec)", 2
+    if isinstance(e, _INPUT_OS_ERRORS):
+        return _os_message(e), 2
+    if isinstance(e, OSError):
+        return f"{_os_message(e)} (OS error)", 1
+    return f"unexpected {type(e).__name__}: {e} (guf --debug ... shows the traceback)", 1
+
+
 def _run_app(argv) -> int:
-    """Run the click app; the exit code (one-line errors on stderr)."""
+    """Run the click app; the exit code. Every exception becomes one line ``guf: error: ...`` on stderr
+    (exit 2: bad input: usage, config, paths, decoding; exit 1: a run or the program failed; 130: interrupted),
+    or with ``--debug`` its traceback."""
+    import traceback
+
+    _EDGE["debug"] = False
     try:
         rv = app.main(args=argv, prog_name="guf", standalone_mode=False)
     except click.exceptions.Exit as e:
         return e.exit_code
-    except (click.exceptions.Abort, KeyboardInterrupt):
-        click.echo("guf: interrupted (result files are written whole or not at all; a sweep resumes when rerun)",
-                   err=True)
-        return 130
-    except click.ClickException as e:
-        click.echo(f"guf: error: {e.format_message()}", err=True)
-        return e.exit_code or 2
-    except GufError as e:
-        click.echo(f"guf: error: {e}", err=True)
-        return 2
-    return rv if isinstance(rv, int) else 0
+    except (click.exceptions.Abort, KeyboardInterrupt) as e:
+        cause = e.__cause__ if isinstance(e, click.exceptions.Abort) else e
+        if isinstance(cause, EOFError):  # click's Abort for an EOFError outside a command (e.g. a prompt)
+            msg, code = f"a file or input ended unexpectedly (EOFError: {cause})", 1
+        else:
+            click.echo("guf: interrupted (result files are written whole or not at all; a sweep resumes when "
+                       "rerun)", err=True)
+            return 130
+    except SystemExit:
+        raise
+    except Exception as e:  # noqa: BLE001 - the edge: every error is one line (or a traceback with --debug)
+        if _EDGE["debug"] and not isinstance(e, click.exceptions.UsageError):
+            traceback.print_exception(e)
+        msg, code = _classify(e)
+    else:
+        return rv if isinstance(rv, int) else 0
+    click.echo(f"guf: error: {_one_line(msg)}", err=True)
+    return code
 
 
 def main(argv: Optional[list[str]] = None) -> None:

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from guf.errors import GufError
+from guf.io import name_problem
 
 
 class ConfigError(GufError):
@@ -345,6 +346,12 @@ class AnalysisConfig(_Section):
                                      "for longer than this without a break")
 
 
+#: the shortest stretch of a run after analysis.settle_ms its tracking metrics are measured on (ms): about
+#: 4 wingbeats at 200 Hz; and never fewer than MIN_METRIC_STEPS control periods
+MIN_METRIC_WINDOW_MS = 20.0
+MIN_METRIC_STEPS = 5
+
+
 class ExperimentConfig(_Section):
     """One closed-loop run, frozen and validated. The defaults are the paper's experiment (the preset
     'paper'). Sections: plant, scene, eye, sensors, controller, reference, disturbances, analysis; top
@@ -363,8 +370,21 @@ class ExperimentConfig(_Section):
     disturbances: DisturbancesConfig = DisturbancesConfig()
     analysis: AnalysisConfig = AnalysisConfig()
 
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, v):
+        # the name becomes the default results folder (results/<name>): one plain path component
+        why = name_problem(v)
+        if why is not None:
+            raise ValueError(f"not a safe file name: {why}")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self):
+        dt = self.controller.control_dt_ms
+        if self.duration_ms < dt:
+            raise ValueError(f"duration_ms={self.duration_ms:g} is shorter than one control step "
+                             f"(controller.control_dt_ms={dt:g}): the run would have no samples")
         if self.reference.kind == "step" and self.reference.step_at_ms > self.duration_ms:
             raise ValueError(f"reference.step_at_ms={self.reference.step_at_ms:g} is after the end of the run "
                              f"(duration_ms={self.duration_ms:g})")
@@ -384,6 +404,12 @@ class ExperimentConfig(_Section):
         if self.analysis.settle_ms >= self.duration_ms:
             raise ValueError(f"analysis.settle_ms={self.analysis.settle_ms:g} leaves nothing of the run "
                              f"(duration_ms={self.duration_ms:g}) to measure the tracking on")
+        window = self.duration_ms - self.analysis.settle_ms
+        need = max(MIN_METRIC_WINDOW_MS, MIN_METRIC_STEPS * dt)
+        if window < need:
+            raise ValueError(f"analysis.settle_ms={self.analysis.settle_ms:g} leaves {window:g} ms of the run "
+                             f"(duration_ms={self.duration_ms:g}) to measure the tracking on; the metrics need at "
+                             f"least {need:g} ms (about 4 wingbeats, and {MIN_METRIC_STEPS} control steps)")
         if self.plant.initial_roll_rate_rad_ms != 0.0 and not self.plant.six_dof:
             raise ValueError("plant.initial_roll_rate_rad_ms needs plant.six_dof = true")
         return self

@@ -271,6 +271,7 @@ def run(cfg: ExperimentConfig, progress: bool = False) -> RunOutput:
     timing = {"setup_s": c1 - c0, **timing, "comparison_models_s": c3 - c2}
     status = res.status if res.status in ("ok", "lost_control") else "diverged"
     summary = summarise(cfg, res, models, b.design)
+    check_metrics(cfg, status, summary)
     variables, attrs = dataset_variables(cfg, res, models, summary, status, b.loop.plant, b.design)
     timing["total_s"] = time.perf_counter() - c0
     return RunOutput(cfg, res, models, variables, attrs, summary, status, res.message, timing)
@@ -344,6 +345,24 @@ def summarise(cfg: ExperimentConfig, res, models: dict, design) -> dict:
         out["step"] = {"full_model": steps(res), **{f"{name}_model": steps(r) for name, r in models.items()}}
     out["models"] = {"full_model": res.message, **{f"{k}_model": r.message for k, r in models.items()}}
     return out
+
+
+class MetricsError(GufError):
+    """A run that completed (status ok) with a flat summary metric that is not a number."""
+
+
+def check_metrics(cfg: ExperimentConfig, status: str, summary: dict) -> None:
+    """No run ends ``ok`` with a NaN among its flat metrics (SUMMARY_META): a MetricsError naming them.
+
+    Config validation refuses runs too short for their metric windows, so this is the last guard (a run that
+    lost control or diverged may leave windows empty: its status already says so)."""
+    if status != "ok":
+        return
+    bad = [k for k in SUMMARY_META if isinstance(summary.get(k), float) and not np.isfinite(summary[k])]
+    if bad:
+        raise MetricsError(f"run {cfg.name!r} completed but its metrics {', '.join(bad)} are not numbers "
+                           f"(duration_ms={cfg.duration_ms:g}, analysis.settle_ms={cfg.analysis.settle_ms:g}): "
+                           "too short a run for them")
 
 
 # ---------------------------------------------------------------------------------------------- dataset

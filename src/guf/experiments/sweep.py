@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from guf._version import __version__
 from guf.experiments.config import ConfigError, ExperimentConfig, get_path, set_path, validate
 from guf.errors import GufError
+from guf.io import name_problem
 
 DEFAULT_RUNNER = "guf.experiments.sweep:run_dataset"
 SERIES = ("x_dot", "x_dot_set_point", "x_dot_estimate", "z_dot", "theta")
@@ -101,6 +102,15 @@ class SweepSpec(BaseModel):
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     random: RandomSpec | None = None
     series: Literal["auto", "none"] = "auto"
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, v):
+        # the name becomes the default output folder (results/sweeps/<name>): one plain path component
+        why = name_problem(v)
+        if why is not None:
+            raise ValueError(f"not a safe file name: {why}")
+        return v
 
     @field_validator("grid")
     @classmethod
@@ -170,7 +180,8 @@ def spec_from_dict(data: dict, source: str = "sweep") -> SweepSpec:
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as e:
-        msgs = [f"{'.'.join(str(p) for p in err['loc'])}: {'unknown key' if err['type'] == 'extra_forbidden' else err['msg']}"
+        msgs = [f"{'.'.join(str(p) for p in err['loc'])}: "
+                + ('unknown key' if err['type'] == 'extra_forbidden' else err['msg'].removeprefix('Value error, '))
                 for err in e.errors()]
         raise SweepError(f"{source}: " + "; ".join(msgs)) from None
 
@@ -326,11 +337,39 @@ def run_sweep(spec: SweepSpec, out, folder: Path | None = None, workers: int = 2
     filesystem they share with the driver (always true for the local cluster); False sends each dataset back to
     the driver, which writes it."""
     out = Path(out)
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     p = plan(spec, folder)
     keys = list(dict.fromkeys(r.key for r in p.runs))  # distinct, in plan order
     (out / "runs").mkdir(parents=True, exist_ok=True)
     with _driver_lock(out):
         return _drive(spec, p, keys, out, workers, scheduler, progress, runner, threads_per_worker, log, shared_fs)
+
+
+#: the Dask comm protocols a scheduler address may name
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_scheduler_address(address) -> str:
+    """A Dask scheduler address as ``scheme://host:port`` or ``host:port`` (tcp; scheme one of SCHEDULER_SCHEMES, port 1-65535), or
+    a SweepError naming what is wrong with it (checked before any work; dask's own parse error is a traceback)."""
+    from urllib.parse import urlsplit
+
+    if not isinstance(address, str) or not address.strip():
+        raise SweepError(f"--scheduler: give a Dask scheduler address tcp://host:port, got {address!r}")
+    full = address if "://" in address else f"tcp://{address}"  # dask reads host:port as tcp
+    try:
+        u = urlsplit(full)
+        port = u.port
+    except ValueError as e:
+        raise SweepError(f"--scheduler {address!r} is not an address scheme://host:port ({e})") from None
+    if u.scheme not in SCHEDULER_SCHEMES:
+        raise SweepError(f"--scheduler {address!r} is not a Dask scheduler address: expected scheme://host:port "
+                         f"with scheme one of {', '.join(SCHEDULER_SCHEMES)} (e.g. tcp://127.0.0.1:8786)")
+    if not u.hostname or port is None or not 0 < port < 65536 or u.path not in ("", "/") or u.query or u.fragment:
+        raise SweepError(f"--scheduler {address!r}: expected scheme://host:port with a host and a port 1-65535 "
+                         "(e.g. tcp://127.0.0.1:8786)")
+    return address
 
 
 class _driver_lock:
@@ -441,9 +480,10 @@ def _client(scheduler: str | None, workers: int, threads_per_worker: int):
     from distributed import Client, LocalCluster
 
     if scheduler:
+        check_scheduler_address(scheduler)
         try:
             return Client(scheduler, timeout="10s"), None
-        except OSError as e:
+        except (OSError, ValueError, TypeError) as e:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler!r}: {e}") from None
     if workers < 1:
         raise SweepError(f"workers must be at least 1, got {workers}")
