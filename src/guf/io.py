@@ -618,5 +618,8 @@ def check_figure_path(path, what: str = "figure") -> Path:
         if ext not in known:
             raise OutputPathError(f"{what} {str(path)!r}: matplotlib cannot write .{ext} files (it writes "
                                   + ", ".join(sorted(known)) + ")")
-    check_output_folder(path.parent, what=f"{what}'s folder")
+    base = _nearest_existing(path.parent)
+    if not base.is_dir():
+        raise OutputPathError(f"{what} {str(path)!r} passes through {str(base)!r}, which is not a folder")
+    _check_writable_folder(base, what)
     return path
