@@ -363,3 +363,11 @@ def test_good_scheduler_addresses_pass(address):
     from guf.experiments.sweep import check_scheduler_address
 
     assert check_scheduler_address(address) == address
+
+
+@pytest.mark.parametrize("args, needle", [(["design", "--control-dt-ms", "nan"], "--control-dt-ms"),
+                                          (["design", "--control-dt-ms", "0"], "--control-dt-ms"),
+                                          (["envelope", "--max-speed-m-s", "inf"], "--max-speed-m-s")])
+def test_non_finite_numbers_are_not_a_silent_answer(args, needle, capsys, no_work):
+    code, out, err = cli(args, capsys)
+    assert code == 2 and needle in one_line_error(err) and out == "" and no_work == []

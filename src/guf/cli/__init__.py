@@ -6,6 +6,7 @@ Built on click. Errors on bad input exit non-zero (2) with a one-line reason on 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -260,6 +261,8 @@ def envelope_cmd(as_json, plot, max_speed_m_s, points):
     from guf.design.linear import envelope
 
     _check_plot(plot)
+    if not math.isfinite(max_speed_m_s):
+        raise GufError(f"--max-speed-m-s {max_speed_m_s!r} is not a finite number")
     env = envelope(_design_model(), np.linspace(0.0, max_speed_m_s, points))
     if plot is not None:
         from guf.plots import plot_envelope
@@ -456,6 +459,9 @@ def design_cmd(preset, control_dt_ms, as_json):
     from guf.design.controller import analysis
     from guf.experiments.run import design_of
 
+    if not (math.isfinite(control_dt_ms) and 0.05 <= control_dt_ms <= 20.0):
+        raise GufError(f"--control-dt-ms {control_dt_ms!r} must be a number of ms in [0.05, 20] (as "
+                       "controller.control_dt_ms)")
     d = design_of(preset)
     a = analysis(d, dt=control_dt_ms)
     if as_json:
