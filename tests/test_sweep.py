@@ -83,10 +83,18 @@ def test_bad_sweeps_name_the_problem(text, match):
         S.plan(_spec(SHORT + text.replace("{", "{{").replace("}", "}}"), duration=50.0, settle=25.0))
 
 
+def test_a_missing_eye_map_is_refused_when_the_sweep_is_planned():
+    """Check means run: a config naming an eye map that does not exist is refused before any run."""
+    spec = _spec(SHORT + '[config.eye]\nmap = "/nonexistent/eye.csv"\n', duration=40.0, settle=20.0)
+    with pytest.raises(S.SweepError, match="no eye map file"):
+        S.plan(spec)
+
+
 def test_refused_runs_are_recorded_as_failed_and_combined(tmp_path):
-    """A run the model refuses (here: an eye map that does not exist) is a 'failed' result naming why,
-    combined beside the runs that worked (NaN figures, no series)."""
-    spec = _spec(SHORT + '[config.eye]\nmap = "/nonexistent/eye.csv"\n[grid]\n"sensors.kind" = ["ideal", "vision"]\n',
+    """A run the model refuses only once it runs (here: a set point beyond the visual estimate's monotonic
+    range, known from the calibration) is a 'failed' result naming why, combined beside the runs that worked
+    (NaN figures, no series)."""
+    spec = _spec(SHORT + 'reference.speed_m_s = 0.4\n[grid]\n"sensors.kind" = ["ideal", "vision"]\n',
                  duration=40.0, settle=20.0)
     p = S.plan(spec)
     (tmp_path / "runs").mkdir()
@@ -95,7 +103,7 @@ def test_refused_runs_are_recorded_as_failed_and_combined(tmp_path):
         ds.to_netcdf(S.run_path(tmp_path, r.key))
     ds = S.combine(p, tmp_path)
     assert list(ds["status"].values) == ["ok", "failed"]
-    assert "no eye map file" in str(ds["message"].values[1])
+    assert "beyond the visual estimate's monotonic range" in str(ds["message"].values[1])
     assert np.isfinite(ds["tracking_rms_m_s"].values[0]) and np.isnan(ds["tracking_rms_m_s"].values[1])
     assert np.isfinite(ds["x_dot"].values[0]).all() and np.isnan(ds["x_dot"].values[1]).all()
 
