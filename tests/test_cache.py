@@ -412,5 +412,6 @@ def test_the_cli_reports_an_unusable_cache_folder_and_an_empty_entry(tmp_path, c
     entry.write_bytes(b"")
     r = subprocess.run(cmd, env=dict(env, GUF_CACHE_DIR=str(root)), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "CacheWarning" in r.stderr and "empty" in r.stderr and "interrupted" not in r.stderr
+    assert r.stderr.startswith("guf: warning: cache entry") and "empty" in r.stderr and "interrupted" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1  # one line, without Python's source-line echo
     assert entry.read_bytes().startswith(ENTRY_MAGIC)

@@ -600,8 +600,22 @@ def _run_app(argv) -> int:
     return code
 
 
+def _one_line_warnings() -> None:
+    """Show warnings (e.g. guf.io.CacheWarning: a damaged cache entry rebuilt) as one line each on stderr,
+    ``guf: warning: ...``, without Python's source-line echo."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        (file or sys.stderr).write(f"guf: warning: {text}\n")
+
+    warnings.showwarning = show
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     """Entry point of the console script: one-line errors, non-zero exit codes (raises SystemExit)."""
+    if argv is None:  # the console script (tests calling main(argv) keep their own warning capture)
+        _one_line_warnings()
     try:
         code = _run_app(argv)
     except SystemExit as e:  # a command's own exit code (e.g. 1: a run that lost control)
