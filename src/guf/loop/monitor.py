@@ -12,8 +12,10 @@ first period at which the fly is outside its flight envelope (:class:`Envelope`)
   wall), when the loop is given one;
 * a number that is not finite is the plant's own stop (guf.plant.flyplant.STATUS).
 
-The run then stops (at the end of that stretch: every period computed is kept) with status ``lost_control``,
-and the time and the reason of the first violation.
+The loops hand their rows over every ``CHECK_EVERY_MS`` (50 ms) of simulated time (:class:`Watch`), so a
+run stops at most that long after the first violation (every period computed is kept), with status
+``lost_control`` and the time and the reason of that first violation; the readable and the compiled loop
+stop at the same period.
 """
 
 from __future__ import annotations
@@ -44,6 +46,32 @@ class Envelope:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise GufError(f"Envelope.{name} must be a positive number, got {v!r}")
+
+
+#: how often (simulated ms) the loops hand their new rows to the monitor: a run stops at most this late
+CHECK_EVERY_MS = 50.0
+
+
+class Watch:
+    """The monitor's bookkeeping in a loop: which rows it has seen, how long the commands have been clipped,
+    and the first violation (``stop`` = (time (ms), reason)). ``due(done, final)``: whether the loop should
+    hand its rows over now (every CHECK_EVERY_MS of simulated time, and at the end)."""
+
+    def __init__(self, loop):
+        self.env, self.Ts, self.is_model = loop.envelope, float(loop.Ts), loop.is_model
+        self.every = max(1, int(round(CHECK_EVERY_MS / self.Ts)))
+        self.seen, self.clipped, self.stop = 0, 0.0, None
+
+    def due(self, done: int, final: bool) -> bool:
+        return done - self.seen >= self.every or (final and done > self.seen)
+
+    def check(self, log: np.ndarray, done: int) -> bool:
+        """Look at rows seen..done of ``log``; True when the fly has lost control (``stop`` set)."""
+        i, why, self.clipped = first_loss(self.env, log[self.seen:done], self.Ts, self.is_model, self.clipped)
+        if i >= 0:
+            self.stop = (round(float(log[self.seen + i, 0]), 9), why)
+        self.seen = done
+        return self.stop is not None
 
 
 def first_loss(env: Envelope, rows: np.ndarray, Ts: float, is_model: bool, saturated_ms: float = 0.0):

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from guf.loop.monitor import STATUS_LOST_CONTROL, first_loss
+from guf.loop.monitor import STATUS_LOST_CONTROL, Watch
 from guf.loop.period import actuate, sense
 from guf.loop.signals import LOG_SIZE
 from guf.loop.system import Loop, LoopState
@@ -36,7 +36,8 @@ def run_readable(loop: Loop, state: LoopState, n: int, progress=None):
     log = np.zeros((n, LOG_SIZE))
     rec = loop.record_buffer()
     meas = (0.0, 0.0, False, False)
-    status, done, stop, clipped = 0, 0, None, 0.0
+    status, done = 0, 0
+    watch = Watch(loop)
     for k in range(n):
         if not ideal:
             sen_s, meas = sensors.update(sensors.params, sen_s, (t, y))
@@ -48,9 +49,8 @@ def run_readable(loop: Loop, state: LoopState, n: int, progress=None):
         done = k + 1
         if progress is not None:
             progress(loop.Ts)
-        i, why, clipped = first_loss(loop.envelope, log[k:k + 1], loop.Ts, loop.is_model, clipped)
-        if status == 0 and i >= 0:
-            status, stop = STATUS_LOST_CONTROL, (round(float(log[k, 0]), 9), why)
+        if watch.due(done, status != 0 or done >= n) and watch.check(log, done) and status == 0:
+            status = STATUS_LOST_CONTROL
         if status != 0:
             break
-    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:done], int(status), stop
+    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:done], int(status), watch.stop

@@ -10,7 +10,7 @@ import numpy as np
 
 from guf.errors import GufError
 from guf.loop.compiled import run_periods
-from guf.loop.monitor import STATUS_LOST_CONTROL, first_loss
+from guf.loop.monitor import STATUS_LOST_CONTROL, Watch
 from guf.loop.result import LoopResult
 from guf.loop.signals import LOG_SIZE
 from guf.loop.system import Loop, LoopState, copy_state
@@ -57,7 +57,8 @@ def run_compiled(loop: Loop, state: LoopState, n: int, progress=None, clock: dic
     rec = loop.record_buffer()
     chunk = _stretch(loop, n, progress)
     meas = (0.0, 0.0, False, False)
-    k, status, stop, clipped = 0, 0, None, 0.0
+    k, status = 0, 0
+    watch = Watch(loop)
     pc = time.perf_counter
     clock = clock if clock is not None else {}
     clock.setdefault("plant_and_controller_s", 0.0)
@@ -75,15 +76,14 @@ def run_compiled(loop: Loop, state: LoopState, n: int, progress=None, clock: dic
         c2 = pc()
         clock["sensors_s"] += c1 - c0
         clock["plant_and_controller_s"] += c2 - c1
-        i, why, clipped = first_loss(loop.envelope, log[k:k + done], loop.Ts, loop.is_model, clipped)
-        if status == 0 and i >= 0:
-            status, stop = STATUS_LOST_CONTROL, (round(float(log[k + i, 0]), 9), why)
         k += done
+        if watch.due(k, status != 0 or k >= n) and watch.check(log, k) and status == 0:
+            status = STATUS_LOST_CONTROL
         if progress is not None:
             progress(done * loop.Ts)
     if hasattr(sensors, "clock"):
         clock.update(sensors.clock)
-    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:k], int(status), stop
+    return LoopState(PlantState(y, t, phase), sen_s, hal_s, est_s, ctrl_s), log[:k], int(status), watch.stop
 
 
 def simulate(loop: Loop, duration_ms: float, state: LoopState | None = None, compiled: bool | None = None,
