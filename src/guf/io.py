@@ -534,6 +534,15 @@ class result_folder:
 MAX_NAME_CHARS = 100
 
 
+def safe_name(v):
+    """``v`` if it is a safe file name (:func:`name_problem`), else ValueError("not a safe file name: ...")
+    (pydantic field validators of config and sweep names)."""
+    why = name_problem(v)
+    if why is not None:
+        raise ValueError(f"not a safe file name: {why}")
+    return v
+
+
 def name_problem(name) -> str | None:
     """Why ``name`` is not a safe file name (one path component inside the results folder), or None.
 

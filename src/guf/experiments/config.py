@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from guf.errors import GufError
-from guf.io import name_problem
+from guf.io import safe_name
 
 
 class ConfigError(GufError):
@@ -374,10 +374,7 @@ class ExperimentConfig(_Section):
     @classmethod
     def _safe_name(cls, v):
         # the name becomes the default results folder (results/<name>): one plain path component
-        why = name_problem(v)
-        if why is not None:
-            raise ValueError(f"not a safe file name: {why}")
-        return v
+        return safe_name(v)
 
     @model_validator(mode="after")
     def _consistent(self):

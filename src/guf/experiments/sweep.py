@@ -49,7 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from guf._version import __version__
 from guf.experiments.config import ConfigError, ExperimentConfig, get_path, set_path, validate
 from guf.errors import GufError
-from guf.io import name_problem
+from guf.io import safe_name
 
 DEFAULT_RUNNER = "guf.experiments.sweep:run_dataset"
 SERIES = ("x_dot", "x_dot_set_point", "x_dot_estimate", "z_dot", "theta")
@@ -107,10 +107,7 @@ class SweepSpec(BaseModel):
     @classmethod
     def _safe_name(cls, v):
         # the name becomes the default output folder (results/sweeps/<name>): one plain path component
-        why = name_problem(v)
-        if why is not None:
-            raise ValueError(f"not a safe file name: {why}")
-        return v
+        return safe_name(v)
 
     @field_validator("grid")
     @classmethod
