@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from guf.vision.eye import MAX_RECEPTORS, MIN_RECEPTORS, icosphere
+from guf.vision.eye import icosphere
 from guf.vision.scene import MAX_NOISE_COMPONENTS
 
 
@@ -60,7 +60,7 @@ def test_a_good_eye_map_passes_check(tmp_path):
     cfg.write_text(f'[eye]\nmap = "{csv}"\n')
     r = _check(cfg)
     assert r.returncode == 0, r.stderr
-    assert MIN_RECEPTORS <= 162 <= MAX_RECEPTORS
+    assert ": valid; run key" in r.stdout and str(csv) in r.stdout  # checked, and the map kept in the config
 
 
 @pytest.mark.parametrize("kind", sorted(TOML))

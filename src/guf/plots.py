@@ -62,10 +62,13 @@ class DrawingProcess:
         self.pid = None
         self._value = None
 
-    def start(self) -> "FigureWorker":
+    def start(self) -> "DrawingProcess":
         import os
+        import threading
 
-        if not hasattr(os, "fork"):
+        # fork only a single-threaded process (a thread holding a lock at the fork would leave it held in
+        # the child); elsewhere (e.g. under a test runner's threads) the figures are drawn in this process
+        if not hasattr(os, "fork") or threading.active_count() != 1:
             return self
         r_data, w_data = os.pipe()
         r_res, w_res = os.pipe()
@@ -76,11 +79,19 @@ class DrawingProcess:
                 os.close(fd)
             return self
         if pid == 0:  # the child: never returns
+            try:
+                os.setpgid(0, 0)  # a process group of its own, with the processes it forks to draw (kill())
+            except OSError:
+                pass
             os.close(w_data)
             os.close(r_res)
             self._child(r_data, w_res)
         os.close(r_data)
         os.close(w_res)
+        try:
+            os.setpgid(pid, pid)  # also from here: whichever runs first, the group exists before any work
+        except OSError:
+            pass
         self.pid, self._w, self._r = pid, w_data, r_res
         return self
 
@@ -139,6 +150,22 @@ class DrawingProcess:
         if status != "ok":
             raise GufError(f"drawing the figures failed: {value}")
         return value
+
+    def kill(self) -> None:
+        """End the child and the processes it forked to draw at once, drawing or not (an interrupted or failed
+        write, whose unfinished folder is removed next: no figure arrives after that)."""
+        import os
+        import signal
+
+        if self.pid is not None:
+            try:
+                if os.getpgid(self.pid) == self.pid:
+                    os.killpg(self.pid, signal.SIGKILL)
+                else:
+                    os.kill(self.pid, signal.SIGKILL)
+            except OSError:
+                pass
+            self.close()
 
     def close(self) -> None:
         """Stop a child that was started but given no work (its pipe closes; it exits)."""

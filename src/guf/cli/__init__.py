@@ -205,9 +205,7 @@ def _fly(drawer, model_args, hover, frequency_hz, mean_stroke_deg, pitch_deg, sp
                               str(tmp / "trajectory.png"))
                 drawer.result()
             except BaseException:
-                from guf.experiments.run import stop_drawing
-
-                stop_drawing(drawer)  # before the unfinished set is removed
+                drawer.kill()  # before the unfinished set is removed
                 raise
             wrote += f" and {out / 'trajectory.png'}"
     click.echo(f"{attrs['status_message']}; wrote {wrote}")

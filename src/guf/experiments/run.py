@@ -211,6 +211,8 @@ class Built:
 
 def build(cfg: ExperimentConfig) -> Built:
     """The blocks of a config: design, controller, reference, plant, sensors, and their start."""
+    from dataclasses import replace
+
     from guf.loop.monitor import Envelope
     from guf.loop.sensors import IdealSensors
     from guf.loop.system import ComparisonModel, Loop
@@ -235,9 +237,8 @@ def build(cfg: ExperimentConfig) -> Built:
     sensors = vision_sensor_for(cfg) if cfg.sensors.kind == "vision" else IdealSensors()
     Ts, delay = cfg.controller.control_dt_ms, cfg.controller.haltere_delay_steps
     an = cfg.analysis
-    env = Envelope(an.max_attitude_deg, an.max_saturated_ms)
-    loop = Loop(ref, controller, plant, sensors, Ts, delay,
-                envelope=Envelope(an.max_attitude_deg, an.max_saturated_ms, cfg.scene.build()))
+    env = Envelope(an.max_attitude_deg, an.max_saturated_ms)  # the comparison models have no world
+    loop = Loop(ref, controller, plant, sensors, Ts, delay, envelope=replace(env, scene=cfg.scene.build()))
     models = {}
     if an.compare_models:
         from guf.design.averaged import LongitudinalModel
@@ -333,8 +334,8 @@ def summarise(cfg: ExperimentConfig, res, models: dict, design) -> dict:
     if res.status == "lost_control":
         out["lost_control_at_ms"] = res.extra["lost_control_at_ms"]
         out["lost_control_reason"] = res.extra["lost_control_reason"]
-    period = 1.0 / design.feedforward(cfg.reference.build()(0.0))[1]
     ref = cfg.reference.build()
+    period = 1.0 / design.feedforward(ref(0.0))[1]
     x_final = float(ref(cfg.duration_ms))
     out["after_settle"] = {"settle_ms": cfg.analysis.settle_ms, "set_point_m_s": x_final,
                            **_after(res, x_final, cfg.analysis.settle_ms, period)}
@@ -424,42 +425,9 @@ def write(out: RunOutput, folder, figures=None) -> Path:
             figs = worker.result()
             atomic_write_text(tmp / "report.md", run_report(out.config, out.summary, out.wall_time_s, figs))
         except BaseException:
-            stop_drawing(worker)  # before the unfinished set is removed: no figure arrives after that
+            worker.kill()  # before the unfinished set is removed: no figure arrives after that
             raise
     return folder
-
-
-def own_drawing_group(worker):
-    """Put a started guf.plots.DrawingProcess's child in a process group of its own (before it is given work),
-    so that :func:`stop_drawing` ends the processes it forks to draw figures in parallel too. Returns ``worker``."""
-    import os
-
-    if worker.pid is not None:
-        try:
-            os.setpgid(worker.pid, worker.pid)
-        except OSError:  # no process groups, or the child has gone
-            pass
-    return worker
-
-
-def stop_drawing(worker) -> None:
-    """End a guf.plots.DrawingProcess's child (and, with :func:`own_drawing_group`, the processes it forked) at
-    once, drawing or not: an interrupted or failed write, whose unfinished folder is removed next."""
-    import os
-    import signal
-
-    if worker.pid is not None:
-        try:
-            if os.getpgid(worker.pid) == worker.pid:
-                os.killpg(worker.pid, signal.SIGKILL)
-            else:
-                os.kill(worker.pid, signal.SIGKILL)
-        except OSError:
-            pass
-        try:
-            worker.close()
-        except ChildProcessError:  # reaped already (interrupted after result() had waited for it)
-            worker.pid = None
 
 
 def run_and_write(cfg: ExperimentConfig, folder, progress: bool = False) -> RunOutput:
@@ -470,7 +438,7 @@ def run_and_write(cfg: ExperimentConfig, folder, progress: bool = False) -> RunO
     from guf.plots import DrawingProcess
 
     check_result_folder(folder)
-    worker = own_drawing_group(DrawingProcess().start())
+    worker = DrawingProcess().start()
     try:
         out = run(cfg, progress=progress)
         write(out, folder, figures=worker)

@@ -103,11 +103,6 @@ def averaged_model_params(lm, substeps: int = 1) -> ModelParams:
                        _f(a.cm_b))
 
 
-def model_plant_params(prm: PlantParams | None = None) -> FullPlantParams:
-    """Placeholder full-plant parameters for runs of a comparison model (the compiled loop takes both)."""
-    return FullPlantParams(prm, np.zeros(1), 40, METHODS["rk4"], True)
-
-
 @njit(cache=True)
 def averaged_derivative(mp, x, u, dx):
     """dx/dt of the stroke-averaged model (guf.design.averaged.LongitudinalModel.__call__) at x (4,), u (2,)."""

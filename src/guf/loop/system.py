@@ -57,22 +57,13 @@ def _placeholder_full():
     return FullPlantParams(p.params, p.wind_packed, 40, METHODS["rk4"], True)
 
 
-_PLACEHOLDER_MODEL = None
-
-
+@lru_cache(maxsize=1)
 def _placeholder_model() -> ModelParams:
-    global _PLACEHOLDER_MODEL
-    if _PLACEHOLDER_MODEL is None:
-        class _Lin:  # a 4-state zero linearisation
-            A = np.zeros((4, 4))
-            B = np.zeros((4, 2))
+    """Comparison-model parameters for runs of the full model (a 4-state zero linearisation)."""
+    from types import SimpleNamespace
 
-            class trim:  # noqa: N801
-                x = np.zeros(4)
-                u = np.zeros(2)
-
-        _PLACEHOLDER_MODEL = linear_model_params(_Lin)
-    return _PLACEHOLDER_MODEL
+    trim = SimpleNamespace(x=np.zeros(4), u=np.zeros(2))
+    return linear_model_params(SimpleNamespace(A=np.zeros((4, 4)), B=np.zeros((4, 2)), trim=trim))
 
 
 class LoopState(NamedTuple):
