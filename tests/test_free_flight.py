@@ -205,3 +205,33 @@ def test_free_flight_needs_the_6dof_plant():
     with pytest.raises(GufError, match="6 DOF"):
         Loop(StepReference(), LinearController.from_design(d, 1.0), FlyPlant(longitudinal=True),
              attitude=attitude_params("ideal"))
+
+
+def test_the_lateral_velocity_is_the_world_frames_or_the_bodys_side_slip():
+    """v_hat, the side-slip loop's input: in the world frame (default) the ideal velocity sensor's lateral
+    component y_dot_W, the frame of its forward and vertical ones; in the body frame the side slip R^T v.
+    Checked at a yawed and rolled attitude against scipy's rotation, directly and as a wingbeat mean."""
+    from scipy.spatial.transform import Rotation
+
+    from guf.conventions import quat_from_scipy
+    from guf.loop.attitude import attitude_initial, attitude_sense, beat_samples
+
+    rot = Rotation.from_euler("ZYX", [0.4, -0.2, 0.3])
+    q = quat_from_scipy(rot.as_quat())
+    y = np.zeros(13)
+    y[3:7] = q
+    y[7:10] = (0.25, 0.03, -0.01)
+    want = {"world": 0.03, "body": (rot.as_matrix().T @ y[7:10])[1]}
+    assert abs(want["world"] - want["body"]) > 0.05
+    for frame, v in want.items():
+        p = attitude_params("ideal", lateral_velocity=frame)
+        _, est = attitude_sense(p, attitude_initial(p, q), y, 0.0, np.empty(0))
+        assert est[6] == pytest.approx(v, abs=1e-12)
+        rec = np.zeros((1, REC_SIZE))
+        rec[0, REC_Y:REC_Y + 13] = y
+        acc = np.zeros(6)
+        beat_samples(rec, 1, y, 2.0, acc, p.lateral_world)
+        assert acc[2] / 2.0 == pytest.approx(v, abs=1e-12)
+    with pytest.raises(GufError, match="lateral velocity"):
+        attitude_params("ideal", lateral_velocity="air")
+

@@ -56,13 +56,30 @@ def test_the_papers_step_in_free_flight_on_halteres(case):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 16, open: a steady 0.05 m/s side wind drifts the haltere heading "
-                   "estimate (about 8 deg/s: the reafference model's error in the steady side slip) and the fly "
-                   "reaches the corridor's wall at 2.2 s (docs/free_flight.md)")
+                   "estimate (7.8 deg/s) and the fly reaches the corridor's wall at 2.2 s; the world-frame side-slip "
+                   "loop that holds it (next test) costs the large pulses "
+                   "(docs/free_flight.md)")
 def test_the_papers_step_in_a_side_wind_on_halteres():
     out, ff = _free_figures(preset("free_flight", **{"plant.initial_roll_rate_rad_ms": 0.0,
                                                        "disturbances.wind_m_s": (0.0, 0.05, 0.0)}))
     assert out.status == "ok", out.message
     assert ff["max_abs_roll_deg"] < 30.0 and ff["max_abs_yaw_error_deg"] < 30.0
+
+
+@pytest.mark.slow
+def test_the_side_wind_is_held_on_halteres_when_the_side_slip_loop_holds_the_world_frames_velocity():
+    """The same flight with the side-slip loop on the ideal velocity sensor's lateral component in the world
+    frame (free_flight.lateral_velocity = "world"), the frame of its forward and vertical components: a heading
+    error then makes the fly crab, not slide into the wall, and the heading estimate's drift falls with it:
+    ends ok, the heading error within 30 deg (measured 11.0 deg, the estimate drifting 1.6 deg/s, against 7.8
+    in the body frame). Not the default: with it the large pulses on halteres are no longer corrected within
+    the issue's times (roll 100 deg is lost; docs/free_flight.md)."""
+    out, ff = _free_figures(preset("free_flight", **{"plant.initial_roll_rate_rad_ms": 0.0,
+                                                       "disturbances.wind_m_s": (0.0, 0.05, 0.0),
+                                                       "free_flight.lateral_velocity": "world"}))
+    assert out.status == "ok", out.message
+    assert ff["max_abs_roll_deg"] < 30.0 and ff["max_abs_yaw_error_deg"] < 30.0
+    assert abs(ff["yaw_estimate_drift_deg_per_s"]) < 4.0
 
 
 @pytest.mark.slow

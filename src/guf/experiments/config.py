@@ -379,6 +379,11 @@ class FreeFlightConfig(_Section):
     side_slip_bandwidth_rad_ms: Finite = Field(0.003, gt=0.0, le=0.05, description="the side-slip loop's "
                                                "bandwidth (rad/ms; body lateral velocity to roll, "
                                                "guf.design.attitude)")
+    lateral_velocity: Literal["body", "world"] = Field("body", description="the lateral velocity the side-slip "
+                                                       "loop holds at 0: body (the body's side slip) or world "
+                                                       "(the ideal velocity sensor's lateral component, in the "
+                                                       "world frame of its forward and vertical ones: a heading "
+                                                       "error then makes the fly crab, not drift sideways)")
     side_slip: Literal["observer", "pi"] = Field("observer", description="the side-slip loop: observer (a "
                                                  "disturbance observer's estimate of the unexplained lateral "
                                                  "push sets the roll, guf.design.attitude) or pi (PI on the "

@@ -246,7 +246,7 @@ def pitch_design_for(cfg: ExperimentConfig, base) -> dict:
     blob = np.array([base.K, base.z, base.p, base.ki, base.kz, *np.asarray(base.d, float), *base.phi_fit,
                      *base.f_fit, *base.theta_fit, tau, *speeds])
     lateral = trim_lateral_fields(cfg) if trim else {}  # the lateral controller the trim flies beside
-    h = hashlib.sha256(blob.tobytes() + f"|{base.name}|{trim}|{ff.rate_sensor}|{ff.haltere_latency_ms!r}|"
+    h = hashlib.sha256(blob.tobytes() + f"|{base.name}|{trim}|{ff.rate_sensor}|{ff.haltere_latency_ms!r}|{ff.lateral_velocity}|"
                        f"{PITCH_TRIM_PULSES!r}|{lateral!r}|{__version__}".encode())
     mods = (pitch, sixdof, sys.modules[base.__class__.__module__])
     if trim:
@@ -365,7 +365,7 @@ def attitude_design_for(cfg: ExperimentConfig, longitudinal: str = "flown"):
     lon = design_for(cfg) if trim and longitudinal == "flown" and flies_designed_longitudinal(cfg) else None
     lon_key = "" if lon is None else repr(ss_fields("controller", lon.controller_ss()))
     h = hashlib.sha256(f"{speed!r}|{latency!r}|{hold}|{ssb!r}|{ssi!r}|{obs!r}|{trim}|{ff.rate_sensor}|"
-                       f"{ff.haltere_latency_ms!r}|{TRIM_YAW_GAINS!r}|{TRIM_PULSES!r}|{lon_key}|"
+                       f"{ff.haltere_latency_ms!r}|{ff.lateral_velocity}|{TRIM_YAW_GAINS!r}|{TRIM_PULSES!r}|{lon_key}|"
                        f"{__version__}".encode())
     mods = (attitude, sixdof)
     if trim:
@@ -510,7 +510,8 @@ def attitude_for(cfg: ExperimentConfig, plant, design):
         hp = haltere_params_for(cfg)
         eff = [haltere_calibration_for(cfg, plant, design, s) for s in speeds]
     return attitude_params(ff.rate_sensor, lat, latch=latch,
-                           yaw_des=math.radians(ff.yaw_set_point_deg), haltere=hp, efference=eff)
+                           yaw_des=math.radians(ff.yaw_set_point_deg), haltere=hp, efference=eff,
+                           lateral_velocity=ff.lateral_velocity)
 
 
 @dataclass

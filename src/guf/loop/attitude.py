@@ -66,9 +66,13 @@ def lateral_powers(da, dr):
 #: slowest wingbeat, its neural latency and its hold)
 HIST = 32
 #: the ideal sensors' signals averaged over the last wingbeat when the commands are latched: world forward and
-#: vertical velocity, body-frame lateral velocity (mm/ms), body rates p, q, r (rad/ms); the periods kept (a
+#: vertical velocity, the lateral velocity (mm/ms; body frame or world, LATERAL_VELOCITY), body rates p, q, r
+#: (rad/ms); the periods kept (a
 #: wingbeat at the lowest frequency, 150 Hz, spans 6.7 one-ms periods)
-BEAT_SIGNALS = ("x_dot", "z_dot", "v_B", "p", "q", "r")
+BEAT_SIGNALS = ("x_dot", "z_dot", "v_lateral", "p", "q", "r")
+#: what the lateral loops' v_hat is: the ideal velocity sensor's lateral component in the world frame (the frame
+#: of its forward and vertical components), or the body frame's side slip
+LATERAL_VELOCITY = ("body", "world")
 NBEAT = 16
 
 
@@ -86,7 +90,8 @@ class AttitudeParams(NamedTuple):
     mode the linear model is off by 2 % of the rate, at 0.17 of amplitude asymmetry the pitch reading by
     0.003 rad/ms), and eff_Ginv (K, 3, 3) the inverse of
     the reading's gain matrix on the true rates; the corrected rates are interpolated linearly in u_B between
-    the conditions."""
+    the conditions; lateral_world: v_hat is the world-frame lateral velocity y_dot_W (True) or the body's side
+    slip v_B (False, :data:`LATERAL_VELOCITY`)."""
 
     enabled: bool
     rates: int
@@ -107,6 +112,7 @@ class AttitudeParams(NamedTuple):
     eff_x0: np.ndarray
     eff_Ginv: np.ndarray
     eff_K: np.ndarray
+    lateral_world: bool
 
 
 class AttitudeState(NamedTuple):
@@ -134,15 +140,20 @@ class AttitudeState(NamedTuple):
 
 
 def attitude_params(rates: str = "ideal", lateral=None, latch: bool = False, yaw_des: float = 0.0,
-                    haltere=None, enabled: bool = True, efference=None) -> AttitudeParams:
+                    haltere=None, enabled: bool = True, efference=None,
+                    lateral_velocity: str = "body") -> AttitudeParams:
     """Free-flight parameters: ``rates`` "ideal" or "halteres"; ``lateral`` the discrete lateral controller
     (an object with A, B, C, D, e.g. python-control's discrete StateSpace; None: no lateral feedback);
     ``latch``: once-per-wingbeat commands; ``yaw_des`` (rad); ``haltere``: HaltereModelParams (default
     guf.loop.halteres.haltere_model_params(); its ``bias`` is subtracted first); ``efference``: a list of
     :func:`reafference_calibration` results (bias (3,), J (3, 7), x0 (7,), G (3, 3)[, K (3, 4)]), one per flight condition
-    (None: none; the conditions are ordered by their forward body speed x0[4])."""
+    (None: none; the conditions are ordered by their forward body speed x0[4]); ``lateral_velocity``: the
+    lateral loops' v_hat, "world" (y_dot_W, the ideal velocity sensor's lateral component: a heading error then
+    makes the fly crab, not drift sideways) or "body" (the side slip v_B)."""
     from guf.errors import GufError
 
+    if lateral_velocity not in LATERAL_VELOCITY:
+        raise GufError(f"unknown lateral velocity {lateral_velocity!r}; choose one of {list(LATERAL_VELOCITY)}")
     if rates not in RATE_SENSORS:
         raise GufError(f"unknown rate sensor {rates!r}; choose one of {sorted(RATE_SENSORS)}")
     if lateral is None:
@@ -186,7 +197,7 @@ def attitude_params(rates: str = "ideal", lateral=None, latch: bool = False, yaw
                           float(a[0]), float(a[1]), float(r[0]), float(r[1]), np.ascontiguousarray(us),
                           np.ascontiguousarray(np.array(bs)), np.ascontiguousarray(np.array(Js)),
                           np.ascontiguousarray(np.array(x0s)), np.ascontiguousarray(np.array(Ginvs)),
-                          np.ascontiguousarray(np.array(Ks)))
+                          np.ascontiguousarray(np.array(Ks)), lateral_velocity == "world")
 
 
 @lru_cache(maxsize=1)
@@ -387,15 +398,18 @@ def haltere_rates_corrected(params, hal_s, t, hist_t, hist_x, hist_n, x_now):
 
 
 @njit(**KERNEL)  # views of every plant step's record, every period (guf.kernels)
-def beat_samples(rec, done, y_end, t_end, out):
+def beat_samples(rec, done, y_end, t_end, out, world):
     """Add to out (6,) the integrals (trapezoid over the ``done`` recorded steps, the last ending at y_end,
-    t_end) of the ideal sensors' signals (BEAT_SIGNALS)."""
+    t_end) of the ideal sensors' signals (BEAT_SIGNALS; the lateral velocity in the world frame if ``world``,
+    else the body's side slip)."""
     def sig(yy, k):
         if k == 0:
             return yy[Y_VEL]
         if k == 1:
             return yy[Y_VEL + 2]
         if k == 2:
+            if world:
+                return yy[Y_VEL + 1]
             return body_velocity(yy[Y_QUAT:Y_QUAT + 4], yy[Y_VEL], yy[Y_VEL + 1], yy[Y_VEL + 2])[1]
         return yy[Y_P + k - 3]
 
@@ -464,7 +478,12 @@ def attitude_sense(params, state, y, t, m):
     ro, pi_, ya = euler_zyx_nb(q)
     est[0], est[1], est[2] = ro, pi_, ya
     est[3], est[4], est[5] = p_, q_, r_
-    est[6] = m[2] if m.size > 0 else body_velocity(y[Y_QUAT:Y_QUAT + 4], y[Y_VEL], y[Y_VEL + 1], y[Y_VEL + 2])[1]
+    if m.size > 0:
+        est[6] = m[2]
+    elif params.lateral_world:
+        est[6] = y[Y_VEL + 1]
+    else:
+        est[6] = body_velocity(y[Y_QUAT:Y_QUAT + 4], y[Y_VEL], y[Y_VEL + 1], y[Y_VEL + 2])[1]
     return (AttitudeState(q, state.hal, state.xc, state.active, state.latched, est, state.hist_t, state.hist_x,
                           state.hist_n, state.beat_int, state.beat_dur, state.beat_n), est)
 

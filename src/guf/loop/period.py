@@ -70,7 +70,7 @@ def _free_piece(fp, att_p, att_s, hal, q_hat, y, t, phase, cmd, dur, rec, work, 
     t, phase, done, h, status = plant_piece(fp, y, t, phase, cmd, dur, rec, work)
     inc = pitch_rate_integral(rec, done, y[Y_Q], h)
     if att_p.latch:
-        beat_samples(rec, done, y, t, acc)
+        beat_samples(rec, done, y, t, acc, att_p.lateral_world)
     if att_p.rates == RATES_HALTERES:
         hal = haltere_model_process(att_p.hal, hal, rec, done, y, t, phase)
         q_hat = integrate_rates(att_p, q_hat, hal, att_s.hist_t, att_s.hist_x, att_s.hist_n, rec, done, t, cmd)
