@@ -244,3 +244,25 @@ def test_scaling_the_yaw_channel_scales_roll_modes_row(hover_design):
     assert d2.stable and d2.margins["yaw"]["remaining_delay_margin_ms"] > 0
     with pytest.raises(at.DesignError):
         at.scale_yaw_channel(hover_design, 0.0)
+
+
+def test_the_heading_loops_angle_factor_scales_its_angle_paths_alone(hover_design):
+    """scale_yaw_channel's angle factor (the plant trim's second stage): the heading loop's k_yaw and ki_yaw
+    scaled, its rate damping k_r and the roll loop's gains kept; the controller's yaw-error column of D
+    (the direct path from yaw_des - yaw_hat into roll_mode, k_yaw through the mixer) scaled by the factor and
+    its r_hat column unchanged; both factors compose with the mixer's; a factor of 1 changes nothing."""
+    g = hover_design.gains
+    d2 = at.scale_yaw_channel(hover_design, 0.5, 1.5)
+    g2 = d2.gains
+    assert g2.k_yaw == pytest.approx(1.5 * g.k_yaw, rel=1e-15) and g2.ki_yaw == pytest.approx(1.5 * g.ki_yaw, rel=1e-15)
+    assert (g2.k_r, g2.k_roll, g2.ki_roll, g2.k_p) == (g.k_r, g.k_roll, g.ki_roll, g.k_p)
+    d1 = at.scale_yaw_channel(hover_design, 0.5)
+    D1, D2 = np.asarray(d1.controller.D), np.asarray(d2.controller.D)
+    yaw_col, r_col = 1, 3  # guf.loop.attitude.LATERAL_INPUTS: roll_hat, yaw_error, p_hat, r_hat, v_hat
+    assert abs(D1[1, yaw_col]) > 0
+    np.testing.assert_allclose(D2[:, yaw_col], 1.5 * D1[:, yaw_col], rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(D2[:, r_col], D1[:, r_col], rtol=1e-12, atol=1e-18)
+    same = at.scale_yaw_channel(hover_design, 0.5, 1.0)
+    np.testing.assert_array_equal(np.asarray(same.controller.D), D1)
+    with pytest.raises(at.DesignError, match="angle factor"):
+        at.scale_yaw_channel(hover_design, 0.5, float("nan"))

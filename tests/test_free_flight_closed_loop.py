@@ -98,8 +98,8 @@ def test_the_step_in_a_side_wind_on_ideal_rates():
 def test_torque_pulses_are_recovered_on_halteres(axis, angle):
     """A 5 ms pulse scaled to the requested peak (within 1 %) is recovered without loss of control; the
     first corrective wing motion comes within 10 ms (measured 9 ms: the haltere's 5.6 ms, the wingbeat
-    latch) and the angle is back within 10 % of the peak within 80 ms (measured 32-66 ms), yaw 60 deg within
-    110 ms (measured 98 ms; docs/free_flight.md)."""
+    latch) and the angle is back within 10 % of the peak within 80 ms (measured 32-59 ms, yaw 60 deg 59 ms;
+    docs/free_flight.md)."""
     from guf.experiments import perturb
 
     a, peak = perturb.scale_pulse(axis, angle, "halteres")
@@ -109,7 +109,7 @@ def test_torque_pulses_are_recovered_on_halteres(axis, angle):
     p = out.summary["perturbation"]
     assert abs(p["peak_deg"] - angle) <= 0.02 * angle
     assert p["latency_ms"] <= 10.0
-    assert p["return_time_ms"] <= (110.0 if (axis, angle) == ("yaw", 60) else 80.0)
+    assert p["return_time_ms"] <= 80.0
 
 
 def _correction_ms(axis, angle, sensors):
@@ -126,23 +126,18 @@ def _correction_ms(axis, angle, sensors):
                                         pytest.param("pitch", 25, marks=_SLOW), pytest.param("pitch", 40, marks=_SLOW)])
 def test_roll_and_pitch_pulses_are_corrected_within_60_ms_on_halteres(axis, angle):
     """The issue's target on haltere sensing: the angle is back and stays within 10 % of the peak at most 60 ms
-    after the pulse's onset, for roll up to 100 deg and pitch up to 40 deg (measured roll 53-57 ms, pitch
+    after the pulse's onset, for roll up to 100 deg and pitch up to 40 deg (measured roll 51-55 ms, pitch
     50-53 ms; Beatus et al. 2015 roll 30 +- 7 ms, Whitehead et al. 2015 pitch 29 +- 8 ms)."""
     assert _correction_ms(axis, angle, "halteres") <= 60.0
 
 
 @pytest.mark.parametrize("angle", [pytest.param(10, marks=_SLOW), pytest.param(30, marks=_SLOW), 45])
-def test_yaw_pulses_are_corrected_within_70_ms_on_halteres(angle):
-    """Yaw on haltere sensing, up to 45 deg: back and staying within 10 % of the peak in at most 70 ms
-    (measured 62-66 ms: the issue's 60 ms is missed, see the strict xfail below; Ristroph et al. 2010 < 60 ms)."""
-    assert _correction_ms("yaw", angle, "halteres") <= 70.0
-
-
-@pytest.mark.xfail(strict=True, reason="issue 16, open: yaw pulses on halteres are corrected in 62-66 ms, not 60; "
-                   "the yaw gain the plant trim chooses (0.5 of the design) is the one that keeps the 80 deg roll "
-                   "tuning pulse in hand (docs/free_flight.md)")
-def test_yaw_pulse_of_30_deg_is_corrected_within_60_ms_on_halteres():
-    assert _correction_ms("yaw", 30, "halteres") <= 60.0
+def test_yaw_pulses_are_corrected_within_60_ms_on_halteres(angle):
+    """Yaw on haltere sensing, up to 45 deg: back and staying within 10 % of the peak in at most 60 ms, the
+    issue's target (measured 55-57 ms, 59 ms at 60 deg; Ristroph et al. 2010: back on course within 60 ms).
+    It takes the plant trim's second stage, the heading loop's angle gains stiffened (x 1.25 on halteres at
+    hover); with the yaw channel's gain alone it was 62-66 ms."""
+    assert _correction_ms("yaw", angle, "halteres") <= 60.0
 
 
 @pytest.mark.parametrize("angle", [pytest.param(10, marks=_SLOW), pytest.param(60, marks=_SLOW), 100])

@@ -759,15 +759,25 @@ def yaw_scaled_gains(gains: AttitudeGains, gain: float) -> AttitudeGains:
     return replace(gains, mixer=np.diag([1.0, float(gain)]) @ np.asarray(gains.mixer, float))
 
 
-def scale_yaw_channel(design: AttitudeDesign, gain: float) -> AttitudeDesign:
-    """The design with its yaw actuator's (roll_mode's) row of the mixer scaled by ``gain``: every path into
-    roll_mode scaled, as guf.experiments.run.plant_trim trims it on the flapping plant, and the margins, poles,
-    responses and demands analysed again for that controller (:func:`analyse`)."""
+def yaw_angle_scaled_gains(gains: AttitudeGains, factor: float) -> AttitudeGains:
+    """The gains with the heading loop's angle terms (k_yaw, ki_yaw) scaled by ``factor``, its rate damping k_r
+    kept: a stiffer heading loop with the same damping of the yaw rate."""
     from dataclasses import replace
 
-    if not (math.isfinite(gain) and gain > 0):
-        raise DesignError(f"the yaw channel's gain factor must be a positive number, got {gain!r}")
-    g = yaw_scaled_gains(design.gains, gain)
+    return replace(gains, k_yaw=gains.k_yaw * float(factor), ki_yaw=gains.ki_yaw * float(factor))
+
+
+def scale_yaw_channel(design: AttitudeDesign, gain: float, angle_factor: float = 1.0) -> AttitudeDesign:
+    """The design with its yaw actuator's (roll_mode's) row of the mixer scaled by ``gain`` (every path into
+    roll_mode scaled) and its heading loop's angle terms by ``angle_factor`` (:func:`yaw_angle_scaled_gains`),
+    as guf.experiments.run.plant_trim trims them on the flapping plant, and the margins, poles, responses and
+    demands analysed again for that controller (:func:`analyse`)."""
+    from dataclasses import replace
+
+    for name, v in (("yaw channel's gain factor", gain), ("heading loop's angle factor", angle_factor)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise DesignError(f"the {name} must be a positive number, got {v!r}")
+    g = yaw_scaled_gains(yaw_angle_scaled_gains(design.gains, angle_factor), gain)
     a = analyse(design.block, g, design.delay_ms)
     return replace(design, gains=g, controller=a["controller"], margins=a["margins"], closed_loop_poles=a["poles"],
                    responses=a["responses"], roll_100deg=roll_demand(g))

@@ -365,7 +365,8 @@ def attitude_design_for(cfg: ExperimentConfig, longitudinal: str = "flown"):
     lon = design_for(cfg) if trim and longitudinal == "flown" and flies_designed_longitudinal(cfg) else None
     lon_key = "" if lon is None else repr(ss_fields("controller", lon.controller_ss()))
     h = hashlib.sha256(f"{speed!r}|{latency!r}|{hold}|{ssb!r}|{ssi!r}|{obs!r}|{trim}|{ff.rate_sensor}|"
-                       f"{ff.haltere_latency_ms!r}|{ff.lateral_velocity}|{TRIM_YAW_GAINS!r}|{TRIM_PULSES!r}|{lon_key}|"
+                       f"{ff.haltere_latency_ms!r}|{ff.lateral_velocity}|{TRIM_YAW_GAINS!r}|"
+                       f"{TRIM_YAW_ANGLE_FACTORS!r}|{TRIM_PULSES!r}|{lon_key}|"
                        f"{__version__}".encode())
     mods = (attitude, sixdof)
     if trim:
@@ -386,7 +387,7 @@ def attitude_design_for(cfg: ExperimentConfig, longitudinal: str = "flown"):
         t = None
         if trim:
             t = plant_trim(cfg, d, lon)
-            d = attitude.scale_yaw_channel(d, t["yaw_gain"])  # the controller flown, analysed again
+            d = attitude.scale_yaw_channel(d, t["yaw_gain"], t["yaw_angle_factor"])  # flown, analysed again
         out = {**matrices(d), "design": json.loads(json.dumps(d.to_dict(), default=float))}
         if t is not None:
             out["design"]["plant_trim"] = t
@@ -399,23 +400,29 @@ def attitude_design_for(cfg: ExperimentConfig, longitudinal: str = "flown"):
 #: pulses (axis, a peak to aim the pulse at, deg: distinct from the reported set, roll 10-100 and yaw 10-60), and
 #: what a pulse not corrected by the end of its run costs (ms)
 TRIM_YAW_GAINS = (0.4, 0.5, 0.6, 0.7, 0.8, 1.0)
+#: the heading loop's angle-gain factors tried at the chosen yaw gain (the trim's second stage)
+TRIM_YAW_ANGLE_FACTORS = (1.0, 1.25, 1.5, 1.75)
 TRIM_PULSES = (("roll", 20.0), ("roll", 80.0), ("yaw", 20.0), ("yaw", 50.0))
 TRIM_MISS_MS = 400.0
 
 
 def plant_trim(cfg: ExperimentConfig, design, longitudinal=None) -> dict:
-    """The yaw channel's gain factor for the designed lateral controller (``design``, guf.design.attitude's
-    AttitudeDesign; the factor scales every path into roll_mode, guf.design.attitude.scale_yaw_channel),
-    trimmed on the flapping plant: the linear design (guf.design.attitude) does not hold all of the full model's phase lag
-    (on haltere sensing the heading loop it designs for a 5.6 ms latency rings on the flapping plant), so
-    each factor of :data:`TRIM_YAW_GAINS` is flown through the :data:`TRIM_PULSES` (5 ms
-    torque pulses at hover, guf.experiments.perturb, the amplitude its first guess for the peak) with the
-    config's rate sensor and command hold, and the factor whose worst correction time (onset until the
-    angle stays within 10 % of its peak; :data:`TRIM_MISS_MS` if it never does, 1e4 if control is lost) is
-    least wins (ties: the factor nearest 1). ``longitudinal``: the longitudinal ControllerDesign to fly
-    (default: the pulse configs' own, the free-flight design of the default push bound, untrimmed). Returns
-    {"yaw_gain", "worst_correction_ms": {factor: ms}, "pulses"}."""
-    from guf.design.attitude import controller_matrices, yaw_scaled_gains
+    """The yaw channel's gain factor and the heading loop's angle factor for the designed lateral controller
+    (``design``, guf.design.attitude's AttitudeDesign; guf.design.attitude.scale_yaw_channel), trimmed on the
+    flapping plant: the linear design (guf.design.attitude) does not hold all of the full model's phase lag (on
+    haltere sensing the heading loop it designs for a 5.6 ms latency rings on the flapping plant). First each
+    factor of :data:`TRIM_YAW_GAINS` (scaling every path into roll_mode) is flown through the
+    :data:`TRIM_PULSES` (5 ms torque pulses at hover, guf.experiments.perturb, the amplitude its first guess for
+    the peak) with the config's rate sensor and command hold, and the factor whose worst correction time
+    (onset until the angle stays within 10 % of its peak; :data:`TRIM_MISS_MS` if it never does, 1e4 if control
+    is lost) is least wins (ties: the factor nearest 1). Then, at that gain, each angle factor of
+    :data:`TRIM_YAW_ANGLE_FACTORS` (the heading loop's k_yaw and ki_yaw scaled, its rate damping kept: the
+    gain that slows the heading loop to keep a large roll in hand also slows the heading's return) likewise
+    (ties: the factor nearest 1). ``longitudinal``: the longitudinal ControllerDesign to fly (default: the
+    pulse configs' own, the free-flight design of the default push bound, untrimmed). Returns {"yaw_gain",
+    "yaw_angle_factor", "worst_correction_ms": {gain: ms}, "angle_worst_correction_ms": {factor: ms},
+    "pulses"}."""
+    from guf.design.attitude import controller_matrices, yaw_angle_scaled_gains, yaw_scaled_gains
     ff = cfg.free_flight
     # the longitudinal design flown: the one given, or the default push bound's, untrimmed
     over = {"free_flight.lateral": "state_space", "free_flight.trim_on_plant": False}
@@ -424,10 +431,20 @@ def plant_trim(cfg: ExperimentConfig, design, longitudinal=None) -> dict:
         over.update(ss_fields("controller", longitudinal.controller_ss()))
     if ff.haltere_latency_ms is not None:
         over["free_flight.haltere_latency_ms"] = ff.haltere_latency_ms
-    worst = {gain: worst_correction_ms(cfg, TRIM_PULSES, {**over, **ss_fields(
-        "free_flight.lateral_", controller_matrices(yaw_scaled_gains(design.gains, gain)))}) for gain in TRIM_YAW_GAINS}
+
+    def worst_of(gains):
+        return worst_correction_ms(cfg, TRIM_PULSES, {**over, **ss_fields("free_flight.lateral_",
+                                                                          controller_matrices(gains))})
+
+    worst = {gain: worst_of(yaw_scaled_gains(design.gains, gain)) for gain in TRIM_YAW_GAINS}
     best = min(TRIM_YAW_GAINS, key=lambda k: (worst[k], abs(k - 1.0)))
-    return {"yaw_gain": float(best), "worst_correction_ms": {f"{k:g}": v for k, v in worst.items()},
+    angle = {1.0: worst[best]}
+    angle.update({a: worst_of(yaw_scaled_gains(yaw_angle_scaled_gains(design.gains, a), best))
+                  for a in TRIM_YAW_ANGLE_FACTORS if a != 1.0})
+    best_a = min(angle, key=lambda k: (angle[k], abs(k - 1.0)))
+    return {"yaw_gain": float(best), "yaw_angle_factor": float(best_a),
+            "worst_correction_ms": {f"{k:g}": v for k, v in worst.items()},
+            "angle_worst_correction_ms": {f"{k:g}": v for k, v in angle.items()},
             "pulses": [list(p) for p in TRIM_PULSES]}
 
 
