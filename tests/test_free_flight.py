@@ -235,3 +235,29 @@ def test_the_lateral_velocity_is_the_world_frames_or_the_bodys_side_slip():
     with pytest.raises(GufError, match="lateral velocity"):
         attitude_params("ideal", lateral_velocity="air")
 
+
+
+def test_the_reafference_model_reads_steady_side_air_exactly():
+    """The haltere's reading in steady side air (49 rad/s of false yaw per m/s of side slip from hover trim):
+    after the calibration's side-air correction of J's side-velocity column
+    (guf.loop.attitude.side_air_correction), the corrected reading in open-loop flights from hover trim
+    with the body's side velocity at +-0.025 and +-0.05 m/s matches the windows' true mean rates about roll
+    and yaw within 0.002 rad/s (measured 0.0002-0.0003; without the correction 0.034-0.068 rad/s of yaw, a
+    test that fails if it is switched off). Pitch keeps its steady 0.047 rad/s, even in the side air."""
+    from guf.loop.attitude import corrected_errors, reafference_calibration
+    from guf.loop.halteres import haltere_model_params
+
+    prm = haltere_model_params()._replace(bias=np.zeros(3))
+    cmd = WingCommand(frequency=0.2161, mean_stroke=math.radians(-1.93))
+    st = initial_state(pitch=math.radians(1.92))
+    plant = FlyPlant(ramp=False, longitudinal=False)
+    fixed = reafference_calibration(prm, plant, cmd, st)
+    plain = reafference_calibration(prm, plant, cmd, st, side_air=None)
+    for vy in (-0.05, -0.025, 0.025, 0.05):
+        y = st.y.copy()
+        y[8] = vy
+        s = PlantState(y, st.t, st.phase)
+        e_fixed = corrected_errors(prm, plant, cmd, s, *fixed, 12.0)[0].mean(0)
+        e_plain = corrected_errors(prm, plant, cmd, s, *plain, 12.0)[0].mean(0)
+        assert np.max(np.abs(e_fixed[[0, 2]])) < 2e-6
+        assert abs(e_plain[2]) > 1.0e-5 * abs(vy) / 0.025

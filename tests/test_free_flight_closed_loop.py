@@ -56,7 +56,8 @@ def test_the_papers_step_in_free_flight_on_halteres(case):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 16, open: a steady 0.05 m/s side wind drifts the haltere heading "
-                   "estimate (7.8 deg/s) and the fly reaches the corridor's wall at 2.2 s; the world-frame side-slip "
+                   "estimate (3.7 deg/s, after the side-air correction of the reafference model) and the fly reaches the "
+                   "corridor's wall at 3.0 s; the world-frame side-slip "
                    "loop that holds it (next test) costs the large pulses "
                    "(docs/free_flight.md)")
 def test_the_papers_step_in_a_side_wind_on_halteres():

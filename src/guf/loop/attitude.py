@@ -577,7 +577,8 @@ def case_windows(prm, plant, cmd, st, duration_ms: float = 40.0, skip_windows: i
 
 def reafference_calibration(hal, plant, command, state, duration_ms: float = 40.0, dv: float = 0.02,
                             du=(0.005, 0.02, 0.02, 0.02), dw: float = 0.005, skip_windows: int = 1,
-                            du_large=(0.1, 0.08), duration_large_ms: float = 15.0):
+                            du_large=(0.1, 0.08), duration_large_ms: float = 15.0, side_air: float | None = 0.05,
+                            side_air_ms: float = 12.0):
     """The haltere's reafference model (docs/free_flight.md): the wings shake the body within each beat and
     the haltere reads a steady rate that is not there (docs/halteres.md), one that moves with the wing
     command and with the body's motion through the air. Fitted as the fly could learn it: short open-loop
@@ -589,8 +590,11 @@ def reafference_calibration(hal, plant, command, state, duration_ms: float = 40.
     whole haltere window's error (the estimate less the window's mean true rate w, ``skip_windows`` first ones
     left out) is regressed on the window's mean x = (f, phi, amplitude_asym, roll, u_B, v_B, w_B), the squares
     and cubes of the lateral commands' deviations (:func:`lateral_powers`) and w by least squares: error = bias
-    + J (x - x0) + K lateral_powers + (G - I) w. Returns (bias (3,), J (3, 7), x0 (7,), G (3, 3), K (3, 4)), one entry of
-    :func:`attitude_params`'s ``efference`` list (the haltere parameters' own ``bias`` left zero)."""
+    + J (x - x0) + K lateral_powers + (G - I) w. Then, unless ``side_air`` is None, J's side-velocity column is
+    corrected so that the reading is exact in steady side air of +-``side_air`` mm/ms
+    (:func:`side_air_correction`, first windows over ``side_air_ms``). Returns (bias (3,), J (3, 7), x0 (7,),
+    G (3, 3), K (3, 4)), one entry of :func:`attitude_params`'s ``efference`` list (the haltere parameters' own
+    ``bias`` left zero)."""
     from guf.conventions import quat_to_matrix
     from guf.plant.flyplant import PlantState
 
@@ -633,4 +637,50 @@ def reafference_calibration(hal, plant, command, state, duration_ms: float = 40.
     J = np.ascontiguousarray(coef[1:1 + N_REAFF].T)
     K = np.ascontiguousarray(coef[1 + N_REAFF:1 + N_REAFF + N_LAT_POW].T)
     G = np.eye(3) + coef[1 + N_REAFF + N_LAT_POW:].T
-    return coef[0], J, x0, G, K
+    b = coef[0]
+    if side_air is not None:
+        J = J.copy()
+        J[:, SIDE_COL] += side_air_correction(prm, plant, command, state, b, J, x0, G, K, side_air, side_air_ms)
+    return b, J, x0, G, K
+
+
+#: x's column of the body's side velocity v_B
+SIDE_COL = 5
+
+
+def corrected_errors(prm, plant, command, state, b, J, x0, G, K, duration_ms):
+    """(E, X): the corrected reading's error (the model's G^-1 (reading - b - J (x - x0) - K lateral_powers)
+    less the window's mean true rate, rad/ms) and the window's x, for every whole window of an open-loop
+    flight of ``duration_ms`` from ``state`` under ``command`` (none left out)."""
+    X, E, W = case_windows(prm, plant, command, state, duration_ms, 0)
+    Gi = np.linalg.inv(G)
+    out = []
+    for x, e, w in zip(X, E, W):
+        d = np.asarray(x) - x0
+        out.append(Gi @ ((np.asarray(w) + np.asarray(e)) - b - J @ d - K @ lateral_powers(d[2], d[3])) - np.asarray(w))
+    return np.array(out), np.array(X)
+
+
+def side_air_correction(prm, plant, command, state, b, J, x0, G, K, side_air, duration_ms):
+    """(3,): the change of J's side-velocity column that makes the corrected reading exact (in its part odd in
+    the side air) in steady side air of +-``side_air`` mm/ms: short open-loop flights from ``state`` with the
+    body's side velocity set to -+side_air (so the air meets it from the side, the rates still those of trim),
+    their windows over ``duration_ms``, the error's odd part per unit of mean v_B, through G. The whole-flight
+    fit's side-velocity terms serve the slides after large corrections; in a steady side wind they leave a
+    steady error: 0.068 rad/s of yaw at 0.05 m/s from hover trim, the heading estimate drifting 7.8 deg/s in
+    the paper's step in that wind, against 3.7 with the correction, which changes no pulse's correction
+    (docs/free_flight.md)."""
+    from guf.conventions import quat_to_matrix
+    from guf.plant.flyplant import PlantState
+
+    R0 = quat_to_matrix(state.y[3:7])
+    res = []
+    for sgn in (1.0, -1.0):
+        y = state.y.copy()
+        y[7:10] = state.y[7:10] + R0 @ np.array([0.0, sgn * side_air, 0.0])
+        E, X = corrected_errors(prm, plant, command, PlantState(y, state.t, state.phase), b, J, x0, G, K,
+                                duration_ms)
+        res.append((E.mean(axis=0), X[:, SIDE_COL].mean()))
+    (ep, vp), (em, vm) = res
+    slope = (ep - em) / (vp - vm)  # the corrected error per unit of side velocity
+    return G @ slope
