@@ -246,7 +246,8 @@ def pitch_design_for(cfg: ExperimentConfig, base) -> dict:
     blob = np.array([base.K, base.z, base.p, base.ki, base.kz, *np.asarray(base.d, float), *base.phi_fit,
                      *base.f_fit, *base.theta_fit, tau, *speeds])
     lateral = trim_lateral_fields(cfg) if trim else {}  # the lateral controller the trim flies beside
-    h = hashlib.sha256(blob.tobytes() + f"|{base.name}|{trim}|{ff.rate_sensor}|{ff.haltere_latency_ms!r}|{ff.lateral_velocity}|"
+    h = hashlib.sha256(blob.tobytes() + f"|{base.name}|{trim}|{ff.rate_sensor}|{ff.haltere_latency_ms!r}|"
+                       f"{ff.lateral_velocity}|"
                        f"{PITCH_TRIM_PULSES!r}|{lateral!r}|{__version__}".encode())
     mods = (pitch, sixdof, sys.modules[base.__class__.__module__])
     if trim:

@@ -67,11 +67,10 @@ def lateral_powers(da, dr):
 HIST = 32
 #: the ideal sensors' signals averaged over the last wingbeat when the commands are latched: world forward and
 #: vertical velocity, the lateral velocity (mm/ms; body frame or world, LATERAL_VELOCITY), body rates p, q, r
-#: (rad/ms); the periods kept (a
-#: wingbeat at the lowest frequency, 150 Hz, spans 6.7 one-ms periods)
+#: (rad/ms); the periods kept (a wingbeat at the lowest frequency, 150 Hz, spans 6.7 one-ms periods)
 BEAT_SIGNALS = ("x_dot", "z_dot", "v_lateral", "p", "q", "r")
-#: what the lateral loops' v_hat is: the ideal velocity sensor's lateral component in the world frame (the frame
-#: of its forward and vertical components), or the body frame's side slip
+#: what the lateral loops' v_hat is: the body frame's side slip, or the ideal velocity sensor's lateral
+#: component in the world frame (the frame of its forward and vertical components)
 LATERAL_VELOCITY = ("body", "world")
 NBEAT = 16
 
