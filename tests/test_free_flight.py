@@ -243,7 +243,9 @@ def test_the_reafference_model_reads_steady_side_air_exactly():
     (guf.loop.attitude.side_air_correction), the corrected reading in open-loop flights from hover trim
     with the body's side velocity at +-0.025 and +-0.05 m/s matches the windows' true mean rates about roll
     and yaw within 0.002 rad/s (measured 0.0002-0.0003; without the correction 0.034-0.068 rad/s of yaw, a
-    test that fails if it is switched off). Pitch keeps its steady 0.047 rad/s, even in the side air."""
+    test that fails if it is switched off). +-0.05 m/s is where the correction is computed (its odd part is
+    zero there by construction; the even part is not); +-0.025 m/s checks that the error is linear in the side
+    air. Pitch keeps its steady 0.047 rad/s, even in the side air."""
     from guf.loop.attitude import corrected_errors, reafference_calibration
     from guf.loop.halteres import haltere_model_params
 

@@ -72,9 +72,9 @@ def test_the_side_wind_is_held_on_halteres_when_the_side_slip_loop_holds_the_wor
     """The same flight with the side-slip loop on the ideal velocity sensor's lateral component in the world
     frame (free_flight.lateral_velocity = "world"), the frame of its forward and vertical components: a heading
     error then makes the fly crab, not slide into the wall, and the heading estimate's drift falls with it:
-    ends ok, the heading error within 30 deg (measured 11.0 deg, the estimate drifting 1.6 deg/s, against 7.8
+    ends ok, the heading error within 30 deg (measured 9.6 deg, the estimate drifting 2.45 deg/s, against 3.7
     in the body frame). Not the default: with it the large pulses on halteres are no longer corrected within
-    the issue's times (roll 100 deg is lost; docs/free_flight.md)."""
+    the issue's times (roll 60 and 100 deg are lost; docs/free_flight.md)."""
     out, ff = _free_figures(preset("free_flight", **{"plant.initial_roll_rate_rad_ms": 0.0,
                                                        "disturbances.wind_m_s": (0.0, 0.05, 0.0),
                                                        "free_flight.lateral_velocity": "world"}))

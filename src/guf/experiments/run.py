@@ -293,16 +293,21 @@ def trim_lateral_fields(cfg: ExperimentConfig) -> dict:
 def worst_correction_ms(cfg: ExperimentConfig, pulses, overrides: dict) -> float:
     """The worst correction time (ms) of the tuning ``pulses`` ((axis, peak deg) pairs: 5 ms torque pulses at
     hover, guf.experiments.presets.perturb_config, the amplitude its first guess), each flown with the config's
-    rate sensor and command hold and the config ``overrides``: onset until the angle stays within 10 % of its
-    peak, :data:`TRIM_MISS_MS` for a pulse it never does, 1e4 if control is lost."""
+    sensing (its rate sensor, haltere latency and side-slip frame) and command hold and the config
+    ``overrides``: onset until the angle stays within 10 % of its peak, :data:`TRIM_MISS_MS` for a pulse it
+    never does, 1e4 if control is lost."""
     from guf.experiments.presets import first_guess, perturb_config
     from guf.loop.metrics import response
     from guf.loop.run import simulate
 
+    ff = cfg.free_flight
+    sensing = {"free_flight.lateral_velocity": ff.lateral_velocity}
+    if ff.haltere_latency_ms is not None:
+        sensing["free_flight.haltere_latency_ms"] = ff.haltere_latency_ms
     w = 0.0
     for axis, angle in pulses:
-        pc = perturb_config(axis, angle, cfg.free_flight.rate_sensor, cfg.controller.commands,
-                            amplitude_uNm=first_guess(axis, angle), **overrides)
+        pc = perturb_config(axis, angle, ff.rate_sensor, cfg.controller.commands,
+                            amplitude_uNm=first_guess(axis, angle), **{**sensing, **overrides})
         b = build(pc)
         res = simulate(b.loop, pc.duration_ms, b.state)
         if res.status != "ok":
@@ -326,10 +331,7 @@ def pitch_trim(cfg: ExperimentConfig, designs, lateral: dict | None = None) -> d
     (:func:`worst_correction_ms`) is least wins (ties: the tighter push bound, the stronger speed loop).
     ``lateral``: that lateral controller's config fields if the caller has them (:func:`trim_lateral_fields`).
     Returns {"chosen": its index, "push_rejection_ms": [...], "worst_correction_ms": [...], "pulses"}."""
-    ff = cfg.free_flight
     over = {"controller.kind": "state_space", **(lateral if lateral is not None else trim_lateral_fields(cfg))}
-    if ff.haltere_latency_ms is not None:
-        over["free_flight.haltere_latency_ms"] = ff.haltere_latency_ms
     worst = [worst_correction_ms(cfg, PITCH_TRIM_PULSES,
                                  {**over, **ss_fields("controller", pd.design.controller_ss())}) for pd in designs]
     chosen = min(range(len(designs)), key=lambda i: (worst[i], i))
@@ -424,14 +426,12 @@ def plant_trim(cfg: ExperimentConfig, design, longitudinal=None) -> dict:
     "yaw_angle_factor", "worst_correction_ms": {gain: ms}, "angle_worst_correction_ms": {factor: ms},
     "pulses"}."""
     from guf.design.attitude import controller_matrices, yaw_angle_scaled_gains, yaw_scaled_gains
-    ff = cfg.free_flight
+
     # the longitudinal design flown: the one given, or the default push bound's, untrimmed
     over = {"free_flight.lateral": "state_space", "free_flight.trim_on_plant": False}
     if longitudinal is not None:
         over["controller.kind"] = "state_space"
         over.update(ss_fields("controller", longitudinal.controller_ss()))
-    if ff.haltere_latency_ms is not None:
-        over["free_flight.haltere_latency_ms"] = ff.haltere_latency_ms
 
     def worst_of(gains):
         return worst_correction_ms(cfg, TRIM_PULSES, {**over, **ss_fields("free_flight.lateral_",

@@ -290,6 +290,13 @@ def body_velocity(q, vx, vy, vz):
 
 
 @njit(cache=True)
+def lateral_velocity(world, q, vx, vy, vz):
+    """v_hat (mm/ms), the lateral velocity the side-slip loop holds at 0, of the world velocity (vx, vy, vz) at
+    attitude q: vy if ``world`` (:data:`LATERAL_VELOCITY`), else the body's side slip (R^T v)_y."""
+    return vy if world else body_velocity(q, vx, vy, vz)[1]
+
+
+@njit(cache=True)
 def reafference_inputs(cmd, q, vx, vy, vz):
     """x (7,): the wing command's (f, phi, amplitude_asym, roll_mode) and the body velocity in B: the velocity
     (vx, vy, vz) (world frame, relative to the air) through the attitude q (the true one: what the antennae
@@ -407,9 +414,7 @@ def beat_samples(rec, done, y_end, t_end, out, world):
         if k == 1:
             return yy[Y_VEL + 2]
         if k == 2:
-            if world:
-                return yy[Y_VEL + 1]
-            return body_velocity(yy[Y_QUAT:Y_QUAT + 4], yy[Y_VEL], yy[Y_VEL + 1], yy[Y_VEL + 2])[1]
+            return lateral_velocity(world, yy[Y_QUAT:Y_QUAT + 4], yy[Y_VEL], yy[Y_VEL + 1], yy[Y_VEL + 2])
         return yy[Y_P + k - 3]
 
     for i in range(done):
@@ -479,10 +484,8 @@ def attitude_sense(params, state, y, t, m):
     est[3], est[4], est[5] = p_, q_, r_
     if m.size > 0:
         est[6] = m[2]
-    elif params.lateral_world:
-        est[6] = y[Y_VEL + 1]
     else:
-        est[6] = body_velocity(y[Y_QUAT:Y_QUAT + 4], y[Y_VEL], y[Y_VEL + 1], y[Y_VEL + 2])[1]
+        est[6] = lateral_velocity(params.lateral_world, y[Y_QUAT:Y_QUAT + 4], y[Y_VEL], y[Y_VEL + 1], y[Y_VEL + 2])
     return (AttitudeState(q, state.hal, state.xc, state.active, state.latched, est, state.hist_t, state.hist_x,
                           state.hist_n, state.beat_int, state.beat_dur, state.beat_n), est)
 
