@@ -239,7 +239,7 @@ def test_the_eye_panel_shows_the_receptors_at_the_flys_pose(tmp_path, capsys):
     fl = A.load(path)
     an = A.Animator(fl, A.plan(fl, 2.0, 4.0, slowmo=500.0, fps=10.0), panels=("eye",), width=320)
     g = an.draw(3.3)
-    ref = Renderer.of(Eye.icosphere(acceptance_deg=7.53), fl.scene, method="rings").render(g["p_W"], eye_rotation(g["R_WB"], "level"))
+    ref = Renderer.of(Eye.icosphere(acceptance_deg=7.53), fl.scene, method="world").render(g["p_W"], eye_rotation(g["R_WB"], "level"))
     np.testing.assert_allclose(an.eye_view.values, ref, atol=1e-12)
     out = tmp_path / "eye.mp4"
     code, stdout, err = run(["eye", "movie", str(path), "--out", str(out), "--t-start-ms", "1", "--t-end-ms", "3",

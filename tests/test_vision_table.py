@@ -101,15 +101,16 @@ def test_table_cache_is_reused_and_damaged_entries_are_rebuilt(tmp_path, monkeyp
 
 
 def test_renderer_falls_back_outside_the_table():
-    """A turned head or a pose outside the grid renders by the ring rule; inside, the table is used."""
+    """A turned head or a pose outside the grid renders by the ray-casting renderer of any pose (method "world",
+    issue 17; the ring rule before it); inside, the table is used."""
     sc = corridor()
     auto = Renderer.of(EYE, sc)
-    rings = Renderer.of(EYE, sc, method="rings")
-    assert auto.table is not None and rings.table is None
-    assert np.array_equal(auto.render((0, 0, 30), YAW), rings.render((0, 0, 30), YAW))
-    assert np.array_equal(auto.render((0, 49.5, 30), I3), rings.render((0, 49.5, 30), I3))  # 0.5 mm from a wall
-    assert not np.array_equal(auto.render((0, 0, 30), I3), rings.render((0, 0, 30), I3))
-    assert Renderer.of(EYE, arena()).table is None  # a cylinder: rings (and stripes)
+    world = Renderer.of(EYE, sc, method="world")
+    assert auto.table is not None and world.table is None
+    assert np.array_equal(auto.render((0, 0, 30), YAW), world.render((0, 0, 30), YAW))
+    assert np.array_equal(auto.render((0, 49.5, 30), I3), world.render((0, 49.5, 30), I3))  # 0.5 mm from a wall
+    assert not np.array_equal(auto.render((0, 0, 30), I3), world.render((0, 0, 30), I3))
+    assert Renderer.of(EYE, arena()).table is None  # a cylinder: the world renderer
 
 
 def test_render_method_errors():

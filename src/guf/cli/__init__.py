@@ -485,12 +485,34 @@ def config_schema(out):
 @config_group.command("check")
 @click.argument("config_file", type=click.Path(path_type=Path, dir_okay=False))
 def config_check(config_file):
-    """Validate a config and print it resolved (every default filled in)."""
+    """Validate a config and print it resolved (every default filled in). A file whose top level has a
+    [world] table is checked as a world (guf.vision.world.spec): its meshes and images loaded, its free space
+    tried, its arrays compiled, and one line printed: its objects, triangles, images, luminance range and
+    free space."""
     from guf.experiments.config import load
 
+    if _is_world_file(config_file):
+        from guf.vision.world.spec import load_world
+
+        world = load_world(config_file)
+        click.echo(f"# {config_file}: {world.summary()}")
+        return
     cfg = load(config_file)
     click.echo(f"# {config_file}: valid; run key {cfg.key()}")
     click.echo(cfg.to_toml(), nl=False)
+
+
+def _is_world_file(path) -> bool:
+    """True if ``path`` is readable TOML whose top level has a [world] table (a world file, not a config);
+    anything unreadable is left to the config loader, which names the problem."""
+    import tomllib
+
+    from guf.vision.world.spec import is_world_data
+
+    try:
+        return is_world_data(tomllib.loads(Path(path).read_bytes().decode("utf-8")))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False
 
 
 @app.command("sweep")

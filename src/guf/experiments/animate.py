@@ -231,7 +231,14 @@ def load(path) -> Flight:
     att = np.unwrap(att, axis=0)
     scene = None
     sc = cfg.get("scene")
-    if isinstance(sc, dict) and sc.get("name"):
+    if isinstance(sc, dict) and sc.get("world"):
+        try:
+            from guf.vision.world.presets import world_of
+
+            scene = world_of(sc["world"])  # a world (guf.vision.world): the eye panel renders it; no surfaces drawn
+        except GufError:
+            scene = None
+    elif isinstance(sc, dict) and sc.get("name"):
         try:
             from guf.vision.scene import make_scene
 
@@ -457,7 +464,8 @@ def plan(flight: Flight, t_start: float | None = None, t_end: float | None = Non
 class EyeView:
     """The eye's view: the receptor values (guf.vision: the run's eye in the run's scene, the head's rule of the
     run's config) at the fly's pose, drawn as nearest-receptor facets on an equirectangular map of the eye's
-    sphere (azimuth + left, elevation + up), gray 0..1. Rendered by the ring rule (guf.vision.render)."""
+    sphere (azimuth + left, elevation + up), gray 0..1. Rendered by the ray-casting renderer of any pose
+    (guf.vision.world.render, method "world")."""
 
     def __init__(self, eye, scene, head: str):
         from scipy.spatial import cKDTree
@@ -466,8 +474,8 @@ class EyeView:
         from guf.vision.render.renderer import Renderer
 
         self.eye, self.scene, self.head = eye, scene, head
-        # the ring rule renders any pose with no table to fill first (the loop's longitudinal runs use tables)
-        self.renderer = Renderer.of(eye, scene, method="rings")
+        # the ray-casting renderer: any pose, no table to fill first (the loop's longitudinal runs use tables)
+        self.renderer = Renderer.of(eye, scene, method="world")
         d, _, _ = equirect_directions_E(180, 90)
         self.nearest = cKDTree(eye.directions_E).query(d.reshape(-1, 3))[1].reshape(d.shape[:2])
         self.image = None
@@ -686,7 +694,7 @@ class Animator:
         """The scene's axis-aligned planes that cross the box [lo, hi], as rectangles clipped to it."""
         sc = self.flight.scene
         out = []
-        if sc is None:
+        if sc is None or not hasattr(sc, "surfaces"):
             return out
         for s in sc.surfaces:
             if not hasattr(s, "normal"):
@@ -795,7 +803,7 @@ class Animator:
         if sc is None:  # no floor to stand on: a reference plane 10 mm below the lowest point of the path
             zlo = min(0.0, float(fl.position[:, 2].min()) - 10.0)
         walls = []
-        if sc is not None:
+        if sc is not None and hasattr(sc, "surfaces"):
             for s in sc.surfaces:
                 if hasattr(s, "normal") and abs(s.normal[1]) == 1.0:
                     walls.append(s.offset_mm / s.normal[1])

@@ -18,7 +18,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from guf.errors import GufError
 from guf.io import safe_name
@@ -90,18 +90,23 @@ VISION_CORRIDOR = {"width_mm": 100.0, "floor_wavelength_mm": 100.0, "wall_wavele
 
 
 class SceneConfig(_Section):
-    """A scene from guf.vision.scene's registry; ``params`` are its builder's keyword arguments.
+    """A scene from guf.vision.scene's registry (``params`` are its builder's keyword arguments), or a world
+    (``world``: a preset of guf.vision.world.presets or a world file, docs/vision.md).
 
     For the corridor, parameters not given are the closed loop's corridor's (VISION_CORRIDOR), so
     changing one leaves the others as calibrated; other scenes take their builders' defaults."""
 
     name: str = "corridor"
     params: dict[str, float | int | str | bool] = Field(default_factory=dict)
+    world: str | None = Field(None, description="a world instead of the named scene: a preset (corridor, arena, "
+                              "wind-tunnel, landing-post, meadow, terrain-mesh) or a world file (TOML; a relative "
+                              "path is relative to the working directory), rendered by the ray-casting renderer")
+    _world: object = PrivateAttr(None)
 
     @model_validator(mode="before")
     @classmethod
     def _defaults(cls, data):
-        if isinstance(data, dict) and data.get("name", "corridor") == "corridor":
+        if isinstance(data, dict) and data.get("name", "corridor") == "corridor" and data.get("world") is None:
             params = data.get("params")
             if params is None or isinstance(params, dict):  # anything else: pydantic names the field
                 data = {**data, "params": {**VISION_CORRIDOR, **(params or {})}}
@@ -109,13 +114,27 @@ class SceneConfig(_Section):
 
     @model_validator(mode="after")
     def _build(self):
+        if self.world is not None:
+            if {"name", "params"} & self.model_fields_set:
+                raise ValueError("give scene.name (and scene.params) or scene.world, not both")
+            from guf.vision.world.presets import world_of
+
+            self._world = world_of(self.world)  # WorldError (a ValueError) names the file and the field
+            return self
         from guf.vision.scene import make_scene
 
         make_scene(self.name, **self.params)  # raises UnknownSceneError / SceneError naming the problem
         return self
 
     def build(self):
-        """The scene (guf.vision.scene.Scene; world frame, lengths in mm) made by ``make_scene(name, **params)``."""
+        """The scene (guf.vision.scene.Scene; world frame, lengths in mm) made by ``make_scene(name, **params)``,
+        or the world (guf.vision.world.spec.World) when ``world`` is given."""
+        if self.world is not None:
+            if self._world is None:
+                from guf.vision.world.presets import world_of
+
+                self._world = world_of(self.world)
+            return self._world
         from guf.vision.scene import make_scene
 
         return make_scene(self.name, **self.params)
@@ -129,10 +148,11 @@ class EyeConfig(_Section):
     map: str = Field("icosphere", description="'icosphere' (642 facets) or the path of a CSV of unit vectors")
     acceptance_deg: Finite = Field(7.53, gt=1.0, lt=30.0, description="Gaussian acceptance FWHM")
     head: Literal["level", "body"] = "level"
-    render: Literal["auto", "table", "soft", "rings", "stripe"] = Field(
+    render: Literal["auto", "table", "world", "soft", "rings", "stripe"] = Field(
         "auto", description="receptor rendering (docs/vision.md): auto = the soft-rule tables of a floor or "
-        "corridor while the head is level and heads along x (else rings; a 6-DOF plant uses rings throughout), "
-        "soft = the accurate rule everywhere (slow), rings/stripe = fast approximate rules")
+        "corridor while the head is level and heads along x (else world; a 6-DOF plant uses world throughout), "
+        "world = the ray-casting renderer of any pose in any world, soft = the adaptive soft rule everywhere "
+        "(slow), rings/stripe = fast approximate rules")
 
     @model_validator(mode="after")
     def _map(self):
@@ -506,6 +526,18 @@ class ExperimentConfig(_Section):
         if self.sensors.kind == "vision":
             sc = self.scene.build()
             sc.check_pose((0.0, 0.0, self.plant.start_height_mm))
+            if self.scene.world is not None:
+                if self.eye.render not in ("auto", "world"):
+                    raise ValueError(f"eye.render = {self.eye.render!r} renders named scenes only; a world "
+                                     "(scene.world) is rendered by 'world' (or 'auto')")
+                from guf.vision.calibrate import calibration_path_mm
+
+                for q in calibration_path_mm():  # the vision calibration flies these poses in the world
+                    try:
+                        sc.check_pose(q, clearance_mm=0.0)
+                    except ValueError as e:
+                        raise ValueError(f"scene.world {sc.name!r}: the vision calibration's path (along x "
+                                         f"through (0, 0, {q[2]:g}) mm) leaves the free space: {e}") from None
         if not self.plant.six_dof:
             d = self.disturbances
             lateral = ([("disturbances.wind_m_s.1", d.wind_m_s[1])]

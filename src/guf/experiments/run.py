@@ -193,10 +193,11 @@ def vision_sensor_for(cfg: ExperimentConfig):
     from guf.vision.emd import EMDParams
 
     # "auto" renders from the tables while the head's attitude is the identity (the longitudinal plant);
-    # a 6-DOF run keeps one rule for the whole flight instead of switching when the heading moves
+    # a 6-DOF run keeps one rule for the whole flight, the ray-casting renderer of any pose, instead of switching
+    # when the heading moves
     method = cfg.eye.render
     if method == "auto" and cfg.plant.six_dof:
-        method = "rings"
+        method = "world"
     return make_vision_sensor(cfg.eye.build(), cfg.scene.build(), EMDParams(tau=cfg.sensors.emd_tau_ms),
                               cfg.reference.max_speed(), 1000.0 / cfg.sensors.vision_rate_hz, cfg.eye.head,
                               cfg.sensors.forward_lowpass_ms, field="reference (highest set point)",

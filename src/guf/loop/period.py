@@ -83,7 +83,7 @@ def _free_piece(fp, att_p, att_s, hal, q_hat, y, t, phase, cmd, dur, rec, work, 
 def time_to_next_beat(phase, f):
     """The time (ms) from wing phase ``phase`` (cycles) to the next wingbeat's start at frequency f (1/ms): a
     whole beat when a beat begins now (within 1e-9 of a cycle). Where a latched command's period splits
-    (:func:`_actuate_free`); guf.experiments.animate rebuilds old results' phase by the same rule."""
+    (``_actuate_free``); guf.experiments.animate rebuilds old results' phase by the same rule."""
     frac = phase - math.floor(phase)
     return ((1.0 - frac) if frac > 1e-9 else 1.0) / f
 

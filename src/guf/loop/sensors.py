@@ -177,7 +177,7 @@ class VisionSensor:
         pc = time.perf_counter
         c0 = pc()
         R_WE = self.level_rotation(y) if params.head == "level" else eye_rotation(quat_to_matrix(y[3:7]), params.head)
-        self.renderer.render(y[0:3], R_WE, out=self.frame)
+        self.renderer.render(y[0:3], R_WE, out=self.frame, time_ms=t)
         c1 = pc()
         self.emd.restore(state.emd)
         eps = self.emd.step(self.frame)

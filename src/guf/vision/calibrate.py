@@ -162,13 +162,39 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     h = hashlib.sha256()
     for a in (eye.directions_E, eye.pairs):
         h.update(np.ascontiguousarray(a).tobytes())
-    a = scene.arrays()
-    for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
-        h.update(np.ascontiguousarray(x).tobytes())
-    h.update(json.dumps([eye.acceptance_deg, float(a.background), asdict(emd), HEIGHT_MM,
+    if hasattr(scene, "arrays"):
+        a = scene.arrays()
+        for x in (a.kind, a.geom, a.mean, a.comp_start, a.comp):
+            h.update(np.ascontiguousarray(x).tobytes())
+        background = float(a.background)
+    else:  # a world (guf.vision.world.spec.World): its compiled arrays, every one
+        w = scene.compile()
+        for x in w.kernel_args():
+            h.update(np.ascontiguousarray(x).tobytes())
+        background = ["world", w.luminance_range]
+    h.update(json.dumps([eye.acceptance_deg, background, asdict(emd), HEIGHT_MM,
                          METHOD_TAG, TABLE_TAG, SOFT_TAG]
                         + ([] if render_method == "auto" else [render_method]), default=str).encode())
     return h.hexdigest()[:16]
+
+
+def calibration_path_mm(average_ms: float = 600.0, every: int = 10) -> np.ndarray:
+    """Eye positions (n, 3) mm the calibration's recordings fly (every ``every``-th frame of each, and its ends):
+    along x through (0, 0, HEIGHT_MM) at every forward speed, and the climbs and sinks at 0 and 0.25 m/s, so a
+    world can be checked before it is calibrated in."""
+    vx = np.linspace(0.0, 0.5, 21)
+    vz = np.linspace(-0.1, 0.1, 9)
+    motions = [Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms) for v in vx]
+    motions += [Motion((0.0, 0.0, HEIGHT_MM), (vf, 0.0, v), average_ms=300.0) for vf in (0.0, 0.25) for v in vz]
+    pts = []
+    for m in motions:
+        v = np.asarray(m.velocity_mm_ms, float)
+        n_settle = int(round(m.settle_ms / m.dt_ms))
+        n = n_settle + int(round(m.average_ms / m.dt_ms))
+        p0 = np.asarray(m.at_mm, float) - v * ((n_settle + 0.5 * (n - n_settle)) * m.dt_ms)
+        ks = np.unique(np.r_[np.arange(0, n, every), n - 1])
+        pts.append(p0 + np.outer(ks * m.dt_ms, v))
+    return np.unique(np.vstack(pts).round(9), axis=0)
 
 
 #: The manifest of a cached calibration folder: a cache entry (:func:`guf.io.write_entry`) keyed by the

@@ -27,6 +27,27 @@ def camera_image(scene: Scene, p_W_mm, R_WE, n_lon: int = 720, n_lat: int = 360,
     return luminance_reference(scene.arrays(), np.asarray(p_W_mm, float), dW, s).reshape(n_lat, n_lon)
 
 
+def world_camera_image(renderer, p_W_mm, R_WE, n_lon: int = 720, n_lat: int = 360, time_ms: float = 0.0) -> np.ndarray:
+    """Equirectangular luminance image (n_lat, n_lon) of a world seen from p_W_mm with the eye's attitude R_WE,
+    pre-filtered at the pixel size: ``renderer`` a guf.vision.world.render.WorldRenderer."""
+    d, _, _ = equirect_directions_E(n_lon, n_lat)
+    dW = d.reshape(-1, 3) @ np.asarray(R_WE, float).T
+    return renderer.luminance(p_W_mm, dW, (np.pi / n_lat) * 0.5, time_ms).reshape(n_lat, n_lon)
+
+
+def world_fig4(eye: Eye, world, p_W_mm, R_WE, path, title: str = "", formats=None, time_ms: float = 0.0):
+    """:func:`fig4` of a world (guf.vision.world.spec.World): the camera view and the receptor values (rendered
+    by guf.vision.world.render.WorldRenderer). Returns the receptor values (n_receptors,)."""
+    from guf.plots import style
+    from guf.vision.world.render import WorldRenderer
+
+    ren = WorldRenderer(eye, world)
+    values = ren.render(p_W_mm, R_WE, time_ms)
+    img = world_camera_image(ren, p_W_mm, R_WE, time_ms=time_ms)
+    with style():
+        return _fig4(eye, None, p_W_mm, R_WE, path, values, title, formats, img)
+
+
 def fig4(eye: Eye, scene: Scene, p_W_mm, R_WE, path, values=None, title: str = "", formats=None) -> np.ndarray:
     """Write Fig. 4 to ``path`` (its suffix names the format; with ``formats``, e.g. ("png", "pdf"), each of
     those beside it: guf.plots.save): top, the camera view (equirectangular); bottom, the receptor values
@@ -39,13 +60,13 @@ def fig4(eye: Eye, scene: Scene, p_W_mm, R_WE, path, values=None, title: str = "
         return _fig4(eye, scene, p_W_mm, R_WE, path, values, title, formats)
 
 
-def _fig4(eye, scene, p_W_mm, R_WE, path, values, title, formats):
-    """:func:`fig4`'s drawing, inside guf's figure style."""
+def _fig4(eye, scene, p_W_mm, R_WE, path, values, title, formats, img=None):
+    """:func:`fig4`'s drawing, inside guf's figure style (img: the camera image, default the scene's)."""
     from guf.plots import figure, save
     from scipy.spatial import cKDTree
 
     values = Renderer.of(eye, scene).render(p_W_mm, R_WE) if values is None else values
-    img = camera_image(scene, p_W_mm, R_WE)
+    img = camera_image(scene, p_W_mm, R_WE) if img is None else img
     d, lon, lat = equirect_directions_E(720, 360)
     _, nearest = cKDTree(eye.directions_E).query(d.reshape(-1, 3))
     facets = np.asarray(values)[nearest].reshape(d.shape[:2])

@@ -30,38 +30,43 @@ from guf.vision.render.table import CorridorTable, layout_of
 from guf.vision.scene import KIND_CYLINDER, Scene, SceneArrays, same_arrays
 
 #: the renderer's method, part of cached calibrations' keys (guf.vision.calibrate)
-METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1"
-#: auto (default): the soft-rule tables where they apply (guf.vision.render.table), else rings;
-#: table: the same, but a scene the tables do not cover is an error; soft: the adaptive soft rule
+METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1+world-v1"
+#: auto (default): the soft-rule tables where they apply (guf.vision.render.table), else world;
+#: table: the same, but a scene the tables do not cover is an error; world: the ray-casting renderer of any
+#: pose in any world (guf.vision.world.render), at every pose; soft: the adaptive soft rule
 #: (guf.vision.render.soft) at every pose (accurate, slow); rings, stripe: the fast approximate rules
-METHODS = ("auto", "table", "soft", "rings", "stripe")
+METHODS = ("auto", "table", "world", "soft", "rings", "stripe")
 
 
 def choose(scene, pose, method: str, table: CorridorTable | None = None) -> str:
     """The rule that renders ``scene`` from ``pose`` by the render method ``method`` (:data:`METHODS`):
-    "table", "soft" or "rings" (:class:`SplitRule`).
+    "table", "world", "soft" or "rings" (:class:`SplitRule`).
 
     scene: a Scene or its SceneArrays; pose: (p_W (3,) mm, R_WE (3, 3)), or None for the rule a Renderer
     builds (before any frame); table: the scene's table once built.
 
     * auto, table: the table where it covers the scene and the pose (a scene of planes along x; per frame:
-      head level heading +x, inside the table's grid), else rings; with "table" a scene the tables do
-      not cover is an error;
+      head level heading +x, inside the table's grid), else world (auto) or rings (table); with "table" a
+      scene the tables do not cover is an error;
+    * world: the ray-casting renderer (guf.vision.world.render.WorldRenderer), every pose;
     * soft: the adaptive soft rule (a scene of planes with at most MAX_COMPONENTS texture components, else
       an error), every pose;
     * rings, stripe: rings (with "stripe" the stripe-exact rule takes every plane component as well).
     """
     if method not in METHODS:
         raise GufError(f"unknown render method {method!r}: choose one of {', '.join(METHODS)}")
+    if method == "world":
+        return "world"
     if method in ("auto", "table"):
+        fallback = "world" if method == "auto" else "rings"
         if pose is not None:
-            return "table" if table is not None and table.covers(scene, pose) else "rings"
+            return "table" if table is not None and table.covers(scene, pose) else fallback
         if layout_of(_arrays(scene)) is not None:
             return "table"
         if method == "table":
             raise GufError(f"render method 'table': scene {_name(scene)!r} is not made of planes along x (a floor, "
-                           "optionally a ceiling, two walls or none; use 'auto', 'soft' or 'rings')")
-        return "rings"
+                           "optionally a ceiling, two walls or none; use 'auto', 'world', 'soft' or 'rings')")
+        return "world"
     if method == "soft":
         if not AdaptiveSoft.covers(_arrays(scene), pose):
             raise GufError(f"render method 'soft' covers scenes of planes with at most {MAX_COMPONENTS} "
@@ -161,6 +166,15 @@ class SplitRule:
         return v
 
 
+def world_renderer(eye: Eye, scene):
+    """The ray-casting renderer (guf.vision.world.render.WorldRenderer) of ``eye`` in ``scene``: a Scene made a
+    world (guf.vision.world.spec.world_from_scene), compiled once per scene object."""
+    from guf.vision.world.render import WorldRenderer
+    from guf.vision.world.spec import world_from_scene
+
+    return WorldRenderer(eye, world_from_scene(scene))
+
+
 @njit(cache=True)
 def pose_clear(kind, geom, p):
     """True if the point p (3,) is finite and strictly inside every plane's and cylinder's free space
@@ -184,8 +198,9 @@ class Renderer:
     ``render(p_W_mm, R_WE)`` returns the receptor values (n,) for the eye at p_W_mm (3,) mm (world)
     with eye-to-world rotation R_WE (3, 3); see guf.vision.eye.eye_rotation. Each frame goes to the rule
     :func:`choose` picks for the method: ``table`` (CorridorTable, None where the method or the scene has
-    none), ``soft`` (AdaptiveSoft, None unless method="soft") or ``rings`` (SplitRule, always built: the
-    fallback). ``arrays`` is the whole scene.
+    none), ``world`` (guf.vision.world.render.WorldRenderer of the scene as a world, built for "world" and
+    for "auto", where it is the fallback, when it is first needed), ``soft`` (AdaptiveSoft, None unless
+    method="soft") or ``rings`` (SplitRule, always built). ``arrays`` is the whole scene.
     """
 
     eye: Eye
@@ -195,22 +210,28 @@ class Renderer:
     rings: SplitRule
     table: CorridorTable | None = None
     soft: AdaptiveSoft | None = None
+    world: object = None
 
     @classmethod
     def of(cls, eye: Eye, scene: Scene, rings=DEFAULT_RINGS,
            prefilter_fraction: float = DEFAULT_PREFILTER_FRACTION, method: str = "auto",
            table_cache: bool = True, workers: int | None = None) -> "Renderer":
         """method: see METHODS. The table (auto, table) is filled lazily and kept in $GUF_CACHE_DIR
-        (``table_cache=False``: memory only) by ``workers`` threads (default: every core)."""
+        (``table_cache=False``: memory only) by ``workers`` threads (default: every core). A world
+        (guf.vision.world.spec.World) for ``scene`` gives its :class:`WorldSceneRenderer` (methods auto, world)."""
+        if not hasattr(scene, "arrays"):
+            return WorldSceneRenderer.of(eye, scene, method)
         rule = choose(scene, None, method)
         a = scene.arrays()
         table = CorridorTable(eye, a, cache=table_cache, workers=workers) if rule == "table" else None
         soft = AdaptiveSoft.of(eye) if rule == "soft" else None
-        return cls(eye, scene, a, method, SplitRule.of(eye, a, method, rings, prefilter_fraction), table, soft)
+        world = world_renderer(eye, scene) if rule == "world" else None
+        return cls(eye, scene, a, method, SplitRule.of(eye, a, method, rings, prefilter_fraction), table, soft, world)
 
-    def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None) -> np.ndarray:
+    def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None,
+               time_ms: float = 0.0) -> np.ndarray:
         """Receptor values (n,) into out (default: a new array); check: raise PoseError (naming the
-        surface) unless p_W_mm is inside the scene."""
+        surface) unless p_W_mm is inside the scene; time_ms: the frame's time (a scene is still)."""
         p = np.ascontiguousarray(p_W_mm, dtype=float)
         if check and not (p.shape == (3,) and pose_clear(self.arrays.kind, self.arrays.geom, p)):
             self.scene.check_pose(p)  # the slow path names the problem (and passes the rare pose on a margin)
@@ -221,9 +242,44 @@ class Renderer:
             return self.table.render(p, out)
         if rule == "soft":
             return self.soft.render(self.arrays, p, R, out)
+        if rule == "world":
+            if self.world is None:
+                object.__setattr__(self, "world", world_renderer(self.eye, self.scene))
+            return self.world.render(p, R, out=out)
         return self.rings.render(p, R, out)
 
     def render_reference(self, p_W_mm, R_WE) -> np.ndarray:
         """The numpy twin of the fallback rules (rings and stripe; the table and the soft rule have their
         own twins in guf.vision.render.soft)."""
         return self.rings.render_reference(p_W_mm, R_WE)
+
+
+@dataclass(frozen=True, eq=False)
+class WorldSceneRenderer:
+    """The receptor renderer of one eye in a world (guf.vision.world.spec.World): every frame by the ray-casting
+    renderer (guf.vision.world.render.WorldRenderer), with the interface of :class:`Renderer`."""
+
+    eye: Eye
+    scene: object
+    method: str
+    world: object
+
+    @classmethod
+    def of(cls, eye: Eye, world, method: str = "auto") -> "WorldSceneRenderer":
+        """The renderer of ``eye`` in ``world``; method "auto" or "world" (the others render named scenes)."""
+        from guf.vision.world.render import WorldRenderer
+
+        if method not in ("auto", "world"):
+            raise GufError(f"render method {method!r} renders named scenes; world {world.name!r} is rendered by "
+                           "'world' (or 'auto')")
+        return cls(eye, world, "world", WorldRenderer(eye, world))
+
+    def render(self, p_W_mm, R_WE, check: bool = True, out: np.ndarray | None = None,
+               time_ms: float = 0.0) -> np.ndarray:
+        """Receptor values (n,) into out (default: a new array) at time_ms (moving objects); check: raise
+        PoseError (naming the surface) unless p_W_mm is a free pose of the world (inside no solid, in its free
+        space)."""
+        p = np.ascontiguousarray(p_W_mm, dtype=float)
+        if check:
+            self.scene.check_pose(p, clearance_mm=0.0)
+        return self.world.render(p, R_WE, time_ms, out=out)

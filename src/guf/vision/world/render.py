@@ -1,0 +1,811 @@
+"""The ray-casting receptor renderer: any eye, any pose and attitude, any world (issue 17).
+
+Each receptor's value is the integral of the world's luminance over its Gaussian acceptance (standard deviation
+sigma per tangent axis). The Gaussian is split, ``sigma^2 = sigma1^2 + s^2``: a fixed quadrature of the
+sigma1 part (rays), each ray's luminance pre-filtered analytically by a Gaussian footprint of angular standard
+deviation ``s`` projected onto the surface it hits (so distant and oblique texture fades to its mean instead
+of aliasing). Three tiers, chosen per receptor and per frame by what its rays see (docs/vision.md):
+
+* **surface**: a 3 x 3 Gauss-Hermite product rule (sigma1 = 0.6 sigma, s = 0.8 sigma), when its rays and 8 probes
+  at PROBE_RADIUS sigma meet one surface, no small object's silhouette comes within NEAR_SIGMAS sigma, and the
+  texture is faint at the acceptance's scale or changes little across it (the rays' distances within TRATIO_MAX);
+* **chirp**: one surface whose texture's frequency changes across the acceptance (a floor or a wall seen
+  obliquely): a Gaussian sunflower of N_CHIRP rays, footprint CHIRP_FOOTPRINT sigma;
+* **dense**: two or more surfaces (an edge; the sky's horizon counts as one), or a small object near: a
+  sunflower of N_DENSE rays, footprint DENSE_FOOTPRINT sigma.
+
+Surfaces and materials are those of guf.vision.world.layout; textures are pre-filtered by :func:`shade_hit`
+through the world's material variant: sinusoids analytically (``exp(-k^T S k / 2)``), checkers and square waves
+by their filtered closed forms, images by their Gaussian pyramid (guf.vision.world.textures), the sky gradient
+at the ray and a panorama by its pyramid. The kernels take the world's variants of the cast, the surface frame,
+the materials and the panorama as first-class functions (``WorldRenderer.fns``), so a world's kernel carries
+no code for what it does not have.
+
+:meth:`WorldRenderer.reference` is the converged reference (``n`` rays per receptor from a Gaussian sunflower,
+footprints of ``2 / sqrt(n)`` sigma), used by ``guf eye check`` (guf.vision.world.check) and the tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from guf.vision.world.layout import (BG_PANORAMA, BG_SKY, K_CYLINDER, K_DISC, K_MESH, K_PLANE, K_RECT, K_SPHERE,
+                                     M_CHECKER, M_IMAGE, M_SINES, M_SQUARE)
+from guf.vision.world.bvh import mesh_hit
+from guf.vision.world.textures import checker_filtered_cov, image_sample, panorama_sample, square_wave_filtered
+
+#: the one-surface rule: Gauss-Hermite nodes per axis, the quadrature part sigma1 / sigma, the footprint s / sigma
+GH_NODES, GH_SIGMA1, FOOTPRINT = 3, 0.6, 0.8
+#: the chirp rule (one surface whose texture's frequency changes across the acceptance: a floor or wall seen
+#: obliquely): a Gaussian sunflower of N_CHIRP rays, footprint CHIRP_FOOTPRINT sigma
+N_CHIRP, CHIRP_FOOTPRINT = 96, 0.35
+#: the dense rule of a receptor that sees more than one surface or a small object: rays, footprint / sigma
+N_DENSE, DENSE_FOOTPRINT = 512, 0.15
+#: the one-surface rule takes a texture whose amplitude, blurred by the whole acceptance, exceeds AMP_TOL of the
+#: world's luminance range only where its rays' distances differ by less than TRATIO_MAX (else the chirp rule)
+AMP_TOL, TRATIO_MAX = 0.002, 1.25
+#: a small object's bounding cone within this many sigma of a receptor's axis makes the receptor complex
+NEAR_SIGMAS = 3.0
+#: image textures and panoramas are their pixels' band-limited interpolant blurred by a Gaussian of this many pixels
+#: (std): every lookup's footprint is at least that (the lookups' accurate range, guf.vision.world.textures)
+IMAGE_PIXEL_BLUR = 0.7
+#: hits nearer than this (mm) are ignored (self-intersection)
+T_MIN = 1e-9
+INF = math.inf
+
+
+# ---------------------------------------------------------------------------------------------- quadratures
+def sunflower(n: int, s1: float) -> tuple[np.ndarray, np.ndarray]:
+    """A Gaussian sunflower: n tangent-plane offsets (n, 2) (units of sigma) of a Gaussian of standard deviation
+    s1 (radii at the Gaussian's quantiles, the golden angle between points) and equal weights (n,)."""
+    i = np.arange(n) + 0.5
+    r = np.sqrt(-2.0 * np.log(1.0 - i / n)) * s1
+    th = i * math.pi * (3.0 - math.sqrt(5.0))
+    return np.c_[r * np.cos(th), r * np.sin(th)], np.full(n, 1.0 / n)
+
+
+def gauss_hermite_product(n: int, s1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The n x n Gauss-Hermite product rule of a Gaussian of standard deviation s1: offsets (n^2, 2), weights."""
+    x, w = np.polynomial.hermite_e.hermegauss(n)
+    w = w / w.sum()
+    X, Y = np.meshgrid(x * s1, x * s1, indexing="ij")
+    return np.c_[X.ravel(), Y.ravel()], np.outer(w, w).ravel()
+
+
+def offset_table(offsets_sigma: np.ndarray, sigma: float) -> np.ndarray:
+    """(n, 3): (cos r, sin r cos th, sin r sin th) of tangent-plane offsets (units of sigma) by the exponential map,
+    so that a ray is ``c a + s1 e1 + s2 e2`` for a receptor axis a and tangent basis (e1, e2)."""
+    x = offsets_sigma[:, 0] * sigma
+    y = offsets_sigma[:, 1] * sigma
+    r = np.hypot(x, y)
+    sr = np.where(r > 0, np.sin(r) / np.where(r > 0, r, 1.0), 1.0)
+    return np.ascontiguousarray(np.c_[np.cos(r), x * sr, y * sr])
+
+
+@njit(cache=True)
+def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+    """The nearest hit nearer than best_t on the meshes m0 .. m1 - 1: (t, object, triangle, b1, b2); object -1
+    when none is nearer."""
+    best_o = -1
+    best_tri = -1
+    bb1 = 0.0
+    bb2 = 0.0
+    for i in range(m0, m1):
+        t, tri, b1, b2 = mesh_hit(ox - obj_motion[i, 0] * time, oy - obj_motion[i, 1] * time,
+                                  oz - obj_motion[i, 2] * time, dx, dy, dz, best_t, obj_int[i, 2], obj_int[i, 0],
+                                  bvh_box, bvh_meta, tri_v)
+        if tri >= 0 and t < best_t:
+            best_t = t
+            best_o = i
+            best_tri = tri
+            bb1 = b1
+            bb2 = b2
+    return best_t, best_o, best_tri, bb1, bb2
+
+
+@njit(cache=True, inline="always")
+def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+    """The first analytic surface (planes, rectangles, discs, cylinders, spheres) along the ray o + t d (d unit,
+    world mm): (t, object, -1, 0, 0); object -1 (and t = inf) when the ray meets none. The cast of a world without
+    meshes (its kernel has no mesh code: a mesh call alone, never taken, costs a ray ~20 ns) and the first part of
+    :func:`cast_all`.
+
+    Objects are sorted by kind, kind k's rows kstart[k] .. kstart[k + 1] - 1; geom is their geometry at the
+    frame's time (WorldRenderer moves them)."""
+    best_t = INF
+    best_o = -1
+    for i in range(kstart[K_PLANE], kstart[K_PLANE + 1]):
+        nd = geom[i, 3] * dx + geom[i, 4] * dy + geom[i, 5] * dz
+        if nd != 0.0:
+            t = (geom[i, 3] * (geom[i, 0] - ox) + geom[i, 4] * (geom[i, 1] - oy) + geom[i, 5] * (geom[i, 2] - oz)) / nd
+            if t > T_MIN and t < best_t:
+                best_t = t
+                best_o = i
+    for i in range(kstart[K_RECT], kstart[K_DISC + 1]):
+        nd = geom[i, 3] * dx + geom[i, 4] * dy + geom[i, 5] * dz
+        if nd == 0.0:
+            continue
+        t = (geom[i, 3] * (geom[i, 0] - ox) + geom[i, 4] * (geom[i, 1] - oy) + geom[i, 5] * (geom[i, 2] - oz)) / nd
+        if t <= T_MIN or t >= best_t:
+            continue
+        qx = ox + t * dx - geom[i, 0]
+        qy = oy + t * dy - geom[i, 1]
+        qz = oz + t * dz - geom[i, 2]
+        u = qx * geom[i, 6] + qy * geom[i, 7] + qz * geom[i, 8]
+        v = qx * geom[i, 9] + qy * geom[i, 10] + qz * geom[i, 11]
+        if i < kstart[K_DISC]:
+            if abs(u) > geom[i, 12] or abs(v) > geom[i, 13]:
+                continue
+        elif u * u + v * v > geom[i, 12] * geom[i, 12]:
+            continue
+        best_t = t
+        best_o = i
+    for i in range(kstart[K_CYLINDER], kstart[K_CYLINDER + 1]):
+        wx = ox - geom[i, 0]
+        wy = oy - geom[i, 1]
+        wz = oz - geom[i, 2]
+        dn = dx * geom[i, 3] + dy * geom[i, 4] + dz * geom[i, 5]
+        wn = wx * geom[i, 3] + wy * geom[i, 4] + wz * geom[i, 5]
+        ax = dx - dn * geom[i, 3]
+        ay = dy - dn * geom[i, 4]
+        az = dz - dn * geom[i, 5]
+        bx = wx - wn * geom[i, 3]
+        by = wy - wn * geom[i, 4]
+        bz = wz - wn * geom[i, 5]
+        a = ax * ax + ay * ay + az * az
+        if a < 1e-300:
+            continue
+        b = ax * bx + ay * by + az * bz
+        c = bx * bx + by * by + bz * bz - geom[i, 12] * geom[i, 12]
+        disc = b * b - a * c
+        if disc < 0.0:
+            continue
+        sq = math.sqrt(disc)
+        t = (-b - sq) / a
+        if t > T_MIN and t < best_t:
+            h = wn + t * dn
+            if h >= 0.0 and h <= geom[i, 13]:
+                best_t = t
+                best_o = i
+                continue
+        t = (-b + sq) / a
+        if t > T_MIN and t < best_t:
+            h = wn + t * dn
+            if h >= 0.0 and h <= geom[i, 13]:
+                best_t = t
+                best_o = i
+    for i in range(kstart[K_SPHERE], kstart[K_SPHERE + 1]):
+        wx = ox - geom[i, 0]
+        wy = oy - geom[i, 1]
+        wz = oz - geom[i, 2]
+        b = wx * dx + wy * dy + wz * dz
+        c = wx * wx + wy * wy + wz * wz - geom[i, 12] * geom[i, 12]
+        disc = b * b - c
+        if disc < 0.0:
+            continue
+        sq = math.sqrt(disc)
+        t = -b - sq
+        if t <= T_MIN:
+            t = -b + sq
+        if t > T_MIN and t < best_t:
+            best_t = t
+            best_o = i
+    return best_t, best_o, -1, 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+    """The first surface along the ray o + t d (d unit, world mm): (t, object, triangle, b1, b2); object -1 (and
+    t = inf) when the ray meets nothing; triangle and the barycentric b1, b2 for meshes (-1, 0, 0 otherwise).
+
+    Objects are sorted by kind, kind k's rows kstart[k] .. kstart[k + 1] - 1; geom is their geometry at the
+    frame's time (WorldRenderer moves the analytic objects; meshes move by obj_motion * time here). The analytic
+    primitives by :func:`cast_analytic`, then the meshes nearer than their hit."""
+    best_t, best_o, best_tri, bb1, bb2 = cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int,
+                                                       obj_motion, tri_v, bvh_box, bvh_meta)
+    if kstart[K_MESH + 1] > kstart[K_MESH]:
+        t, o, tri, b1, b2 = cast_meshes(ox, oy, oz, dx, dy, dz, time, kstart[K_MESH], kstart[K_MESH + 1], best_t,
+                                        obj_int, obj_motion, tri_v, bvh_box, bvh_meta)
+        if o >= 0:
+            best_t = t
+            best_o = o
+            best_tri = tri
+            bb1 = b1
+            bb2 = b2
+    return best_t, best_o, best_tri, bb1, bb2
+
+
+@njit(cache=True, inline="always")
+def frame_planar(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv):
+    """:func:`surface_frame` of planes, rectangles and discs (a world of only those compiles its kernels with this
+    alone). At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
+    motion), the unit normal n and the gradients of u and v along the surface (gu, gv: world vectors in the
+    tangent plane, so that du = gu . dp for a displacement dp on the surface). obj_geom: the geometry at the
+    frame's time (meshes: at time 0, moved by obj_motion * time)."""
+    k = obj_kind[o]
+    qx = hx - obj_geom[o, 0]
+    qy = hy - obj_geom[o, 1]
+    qz = hz - obj_geom[o, 2]
+    if k <= K_DISC:
+        u = qx * obj_geom[o, 6] + qy * obj_geom[o, 7] + qz * obj_geom[o, 8]
+        v = qx * obj_geom[o, 9] + qy * obj_geom[o, 10] + qz * obj_geom[o, 11]
+        return (u, v, obj_geom[o, 3], obj_geom[o, 4], obj_geom[o, 5], obj_geom[o, 6], obj_geom[o, 7], obj_geom[o, 8],
+                obj_geom[o, 9], obj_geom[o, 10], obj_geom[o, 11])
+
+
+@njit(cache=True, inline="always")
+def surface_frame(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv):
+    """At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
+    motion), the unit normal n and the gradients of u and v along the surface (gu, gv: world vectors in the
+    tangent plane, so that du = gu . dp for a displacement dp on the surface). obj_geom: the geometry at the
+    frame's time (meshes: at time 0, moved by obj_motion * time)."""
+    k = obj_kind[o]
+    if k <= K_DISC:
+        return frame_planar(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv)
+    qx = hx - obj_geom[o, 0]
+    qy = hy - obj_geom[o, 1]
+    qz = hz - obj_geom[o, 2]
+    if k == K_CYLINDER:
+        h = qx * obj_geom[o, 3] + qy * obj_geom[o, 4] + qz * obj_geom[o, 5]
+        rx = qx - h * obj_geom[o, 3]
+        ry = qy - h * obj_geom[o, 4]
+        rz = qz - h * obj_geom[o, 5]
+        x = rx * obj_geom[o, 6] + ry * obj_geom[o, 7] + rz * obj_geom[o, 8]
+        y = rx * obj_geom[o, 9] + ry * obj_geom[o, 10] + rz * obj_geom[o, 11]
+        az = math.atan2(y, x)
+        r = math.sqrt(rx * rx + ry * ry + rz * rz)
+        r = r if r > 0 else 1.0
+        nx, ny, nz = rx / r, ry / r, rz / r
+        # the azimuth's direction: (-sin az) e_u + (cos az) e_v, a unit vector; du = R daz
+        ca, sa = math.cos(az), math.sin(az)
+        tx = -sa * obj_geom[o, 6] + ca * obj_geom[o, 9]
+        ty = -sa * obj_geom[o, 7] + ca * obj_geom[o, 10]
+        tz = -sa * obj_geom[o, 8] + ca * obj_geom[o, 11]
+        return obj_geom[o, 12] * az, h, nx, ny, nz, tx, ty, tz, obj_geom[o, 3], obj_geom[o, 4], obj_geom[o, 5]
+    if k == K_SPHERE:
+        R = obj_geom[o, 12]
+        r = math.sqrt(qx * qx + qy * qy + qz * qz)
+        r = r if r > 0 else 1.0
+        nx, ny, nz = qx / r, qy / r, qz / r
+        z = nx * obj_geom[o, 3] + ny * obj_geom[o, 4] + nz * obj_geom[o, 5]
+        x = nx * obj_geom[o, 6] + ny * obj_geom[o, 7] + nz * obj_geom[o, 8]
+        y = nx * obj_geom[o, 9] + ny * obj_geom[o, 10] + nz * obj_geom[o, 11]
+        az = math.atan2(y, x)
+        el = math.asin(min(1.0, max(-1.0, z)))
+        ca, sa = math.cos(az), math.sin(az)
+        ce = max(math.cos(el), 1e-6)
+        tx = (-sa * obj_geom[o, 6] + ca * obj_geom[o, 9]) / ce
+        ty = (-sa * obj_geom[o, 7] + ca * obj_geom[o, 10]) / ce
+        tz = (-sa * obj_geom[o, 8] + ca * obj_geom[o, 11]) / ce
+        # the meridian towards the pole: n_pole - z n, over cos el
+        mx = (obj_geom[o, 3] - z * nx) / ce
+        my = (obj_geom[o, 4] - z * ny) / ce
+        mz = (obj_geom[o, 5] - z * nz) / ce
+        return R * az, R * el, nx, ny, nz, tx, ty, tz, mx, my, mz
+    # a mesh triangle: barycentric uv, the gradients of the triangle's linear uv map
+    b0 = 1.0 - b1 - b2
+    u = b0 * tri_uv[tri, 0] + b1 * tri_uv[tri, 2] + b2 * tri_uv[tri, 4]
+    v = b0 * tri_uv[tri, 1] + b1 * tri_uv[tri, 3] + b2 * tri_uv[tri, 5]
+    e1x, e1y, e1z = tri_v[tri, 3] - tri_v[tri, 0], tri_v[tri, 4] - tri_v[tri, 1], tri_v[tri, 5] - tri_v[tri, 2]
+    e2x, e2y, e2z = tri_v[tri, 6] - tri_v[tri, 0], tri_v[tri, 7] - tri_v[tri, 1], tri_v[tri, 8] - tri_v[tri, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn == 0.0:
+        return u, v, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    # the dual basis of (e1, e2) in the triangle's plane: grad f = sum over i of (f_i - f_0) * dual_i
+    a11 = e1x * e1x + e1y * e1y + e1z * e1z
+    a12 = e1x * e2x + e1y * e2y + e1z * e2z
+    a22 = e2x * e2x + e2y * e2y + e2z * e2z
+    det = a11 * a22 - a12 * a12
+    i11, i12, i22 = a22 / det, -a12 / det, a11 / det
+    d1x, d1y, d1z = i11 * e1x + i12 * e2x, i11 * e1y + i12 * e2y, i11 * e1z + i12 * e2z
+    d2x, d2y, d2z = i12 * e1x + i22 * e2x, i12 * e1y + i22 * e2y, i12 * e1z + i22 * e2z
+    du1, du2 = tri_uv[tri, 2] - tri_uv[tri, 0], tri_uv[tri, 4] - tri_uv[tri, 0]
+    dv1, dv2 = tri_uv[tri, 3] - tri_uv[tri, 1], tri_uv[tri, 5] - tri_uv[tri, 1]
+    return (u, v, nx, ny, nz, du1 * d1x + du2 * d2x, du1 * d1y + du2 * d2y, du1 * d1z + du2 * d2z,
+            dv1 * d1x + dv2 * d2x, dv1 * d1y + dv2 * d2y, dv1 * d1z + dv2 * d2z)
+
+
+
+@njit(cache=True, inline="always")
+def panorama_none(img, dx, dy, dz, yaw, s, img_first, img_level, img_data):
+    """The panorama lookup of a world without a panorama (never called there; 0)."""
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def panorama_real(img, dx, dy, dz, yaw, s, img_first, img_level, img_data):
+    """The panorama lookup (guf.vision.world.textures.panorama_sample), the footprint at least IMAGE_PIXEL_BLUR
+    of the panorama's pixels (its definition, as for image textures)."""
+    px = 2.0 * math.pi / img_level[img_first[img], 2]
+    return panorama_sample(img, dx, dy, dz, yaw, math.sqrt(s * s + (IMAGE_PIXEL_BLUR * px) ** 2), img_first,
+                           img_level, img_data)
+
+
+@njit(cache=True, inline="always")
+def background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data):
+    """The luminance of a ray that meets nothing, along d (unit, world), footprint s (rad)."""
+    if bg_kind == BG_SKY:
+        if dz >= 0.0:
+            return bg_par[0] + (bg_par[1] - bg_par[0]) * min(1.0, dz) ** bg_par[3]
+        return bg_par[2]
+    if bg_kind == BG_PANORAMA:
+        return bg_par[3] + bg_par[2] * panofn(int(bg_par[0]), dx, dy, dz, bg_par[1], s, img_first,
+                                                       img_level, img_data)
+    return bg_par[0]
+
+
+@njit(cache=True, inline="always")
+def material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
+        img_data):
+    """(L, A) of material m (uniform or sinusoids: the kernels of a world with no other textures) seen
+    with the footprint covariance (suu, suv, svv) (mm^2) in texture coordinates at (u, v); see :func:`material_all`."""
+    if mk == M_SINES:
+        L = mean
+        A = 0.0
+        for c in range(mat_comp_start[m], mat_comp_start[m + 1]):
+            ku = comp[c, 0]
+            kv = comp[c, 1]
+            e = 0.5 * (ku * ku * suu + 2.0 * ku * kv * suv + kv * kv * svv)
+            if e < 40.0:
+                L += comp[c, 2] * math.exp(-e) * math.cos(ku * u + kv * v + comp[c, 3])
+            if e * widen < 40.0:
+                A += abs(comp[c, 2]) * math.exp(-e * widen)
+        return L, A
+    return mean, 0.0
+
+
+@njit(cache=True, inline="always")
+def material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
+        img_data):
+    """(L, A) of material m, every kind but images (the kernels of a world without image textures); see
+    :func:`material_all`."""
+    if mk != M_CHECKER and mk != M_SQUARE:
+        return material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first,
+                              img_level, img_data)
+    if mk == M_CHECKER:
+        a = suu / (mat_par[m, 0] * mat_par[m, 0])
+        b = suv / (mat_par[m, 0] * mat_par[m, 1])
+        c = svv / (mat_par[m, 1] * mat_par[m, 1])
+        q = checker_filtered_cov(u / mat_par[m, 0] + mat_par[m, 3], v / mat_par[m, 1] + mat_par[m, 4], a, b, c)
+        # the fundamentals' amplitude under the wider footprint (a checker's (1, +-1) terms: 8 / pi^2 each)
+        A = mean * mat_par[m, 2] * (16.0 / math.pi ** 2) * math.exp(
+            -2.0 * math.pi ** 2 * (a + c - 2.0 * abs(b)) * widen)
+        return mean * (1.0 + mat_par[m, 2] * q), A
+    if mk == M_SQUARE:
+        ca, sa = math.cos(mat_par[m, 1]), math.sin(mat_par[m, 1])
+        x = (u * ca + v * sa) / mat_par[m, 0] + mat_par[m, 3]
+        sx = math.sqrt(max(0.0, ca * ca * suu + 2.0 * ca * sa * suv + sa * sa * svv)) / mat_par[m, 0]
+        A = mean * mat_par[m, 2] * (4.0 / math.pi) * math.exp(-2.0 * math.pi ** 2 * sx * sx * widen)
+        return mean * (1.0 + mat_par[m, 2] * square_wave_filtered(x, sx)), A
+    return mean, 0.0
+
+
+@njit(cache=True, inline="always")
+def material_all(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
+        img_data):
+    """(L, A): the luminance of material m at texture coordinates (u, v) (mm) pre-filtered by the footprint
+    covariance (suu, suv, svv) (mm^2), and a bound on the texture amplitude a footprint ``widen`` times the
+    variance leaves (guf.vision.world.layout: M_UNIFORM .. M_IMAGE)."""
+    if mk != M_IMAGE:
+        return material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first,
+                                   img_level, img_data)
+    img = int(mat_par[m, 0])
+    H = img_level[img_first[img], 1]
+    W = img_level[img_first[img], 2]
+    cu = W / mat_par[m, 1]
+    cv = H / mat_par[m, 2]
+    # an image texture is its pixels' band-limited interpolant blurred by IMAGE_PIXEL_BLUR texels (the
+    # lookups' accurate range: guf.vision.world.textures), so a footprint never falls below that
+    b2 = IMAGE_PIXEL_BLUR * IMAGE_PIXEL_BLUR
+    val = image_sample(img, (u / mat_par[m, 1] + mat_par[m, 5]) * W, (v / mat_par[m, 2] + mat_par[m, 6]) * H,
+                       suu * cu * cu + b2, suv * cu * cv, svv * cv * cv + b2, img_first, img_level, img_data)
+    # an image's detail: up to its whole range, unless the wider footprint spans the image (then its mean)
+    big = math.sqrt(min(suu * cu * cu, svv * cv * cv) * widen)
+    A = abs(mat_par[m, 3]) if big < 0.5 * min(W, H) else 0.0
+    return mat_par[m, 4] + mat_par[m, 3] * val, A
+
+
+@njit(cache=True, inline="always")
+def shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kind, obj_geom, obj_mat,
+              obj_motion,
+              mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv):
+    """(L, A): the luminance of object o hit at ray parameter t along d from the eye at (ox, oy, oz), pre-filtered
+    by the ray's Gaussian footprint of angular standard deviation s (rad) projected onto the surface; and A, a
+    bound on the texture's amplitude (luminance) that survives a footprint ``sqrt(widen)`` times wider (the
+    whole acceptance: how much texture the receptor can see here)."""
+    hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
+    u, v, nx, ny, nz, gux, guy, guz, gvx, gvy, gvz = framefn(o, tri, b1, b2, hx, hy, hz, time, obj_kind,
+                                                                   obj_geom, obj_motion, tri_v, tri_uv)
+    u -= obj_motion[o, 3] * time
+    v -= obj_motion[o, 4] * time
+    m = obj_mat[o]
+    mk = mat_kind[m]
+    mean = mat_mean[m]
+    if mk == 0:
+        return mean, 0.0
+    # the footprint: an isotropic Gaussian of std s t across the ray, projected along d onto the tangent plane.
+    # Basis across the ray: a = d x n (in the surface, unstretched), b = d x a (stretched by 1 / |n.d|)
+    nd = nx * dx + ny * dy + nz * dz
+    ax = dy * nz - dz * ny
+    ay = dz * nx - dx * nz
+    az = dx * ny - dy * nx
+    an = math.sqrt(ax * ax + ay * ay + az * az)
+    if an < 1e-12:  # looking straight at the surface: any a across the ray
+        if abs(dx) < 0.9:
+            ax, ay, az = 0.0, -dz, dy
+        else:
+            ax, ay, az = dz, 0.0, -dx
+        an = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / an, ay / an, az / an
+    bx = dy * az - dz * ay
+    by = dz * ax - dx * az
+    bz = dx * ay - dy * ax
+    # b projected along d onto the plane: b - d (n.b) / (n.d)
+    ndc = nd if abs(nd) > 1e-9 else (1e-9 if nd >= 0 else -1e-9)
+    f = (nx * bx + ny * by + nz * bz) / ndc
+    mbx, mby, mbz = bx - f * dx, by - f * dy, bz - f * dz
+    st = s * t
+    ua = (gux * ax + guy * ay + guz * az) * st
+    va = (gvx * ax + gvy * ay + gvz * az) * st
+    ub = (gux * mbx + guy * mby + guz * mbz) * st
+    vb = (gvx * mbx + gvy * mby + gvz * mbz) * st
+    suu = ua * ua + ub * ub
+    suv = ua * va + ub * vb
+    svv = va * va + vb * vb
+    return matfn(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
+                 img_data)
+
+
+# ---------------------------------------------------------------------------------------------- the frame
+#: the probe rays of edge detection: 8 at this radius (sigma), ids only; an edge nearer than
+#: PROBE_RADIUS cos(22.5 deg) ~ 2.0 sigma to the axis separates at least one probe from the axis
+PROBE_RADIUS = 2.2
+N_PROBES = 8
+#: tiers, as :func:`render_frame` reports them per receptor
+TIER_SURFACE, TIER_CHIRP, TIER_DENSE = 0, 1, 2
+TIER_NAMES = ("surface", "chirp", "dense")
+
+
+def bounding_spheres(obj_kind, obj_geom, obj_int, tri_v) -> np.ndarray:
+    """(N, 4): centre (mm) and radius of each object's bounding sphere at time 0; radius inf for unbounded
+    objects (planes, unbounded cylinders)."""
+    out = np.zeros((obj_kind.shape[0], 4))
+    for i, k in enumerate(obj_kind):
+        g = obj_geom[i]
+        o, n = g[0:3], g[3:6]
+        if k == K_PLANE or (k == K_CYLINDER and not math.isfinite(g[13])):
+            out[i] = (*o, INF)
+        elif k == K_RECT:
+            out[i] = (*o, math.hypot(g[12], g[13]))
+        elif k == K_DISC or k == K_SPHERE:
+            out[i] = (*o, g[12])
+        elif k == K_CYLINDER:
+            out[i] = (*(o + n * g[13] / 2), math.hypot(g[12], g[13] / 2))
+        else:
+            v = tri_v[obj_int[i, 0]:obj_int[i, 0] + obj_int[i, 1]].reshape(-1, 3)
+            lo, hi = v.min(0), v.max(0)
+            out[i] = (*((lo + hi) / 2), float(np.linalg.norm(hi - lo) / 2))
+    return out
+
+
+@njit(cache=True)
+def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geom):
+    """The first small object near the receptor axis a (its silhouette within NEAR_SIGMAS sigma), or -1.
+    small: the finite objects whose bounding sphere (spheres, at the frame's time) does not hold the eye."""
+    lim = NEAR_SIGMAS * sigma
+    for j in range(small.shape[0]):
+        i = small[j]
+        cx = spheres[i, 0] - px
+        cy = spheres[i, 1] - py
+        cz = spheres[i, 2] - pz
+        dist = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if dist <= spheres[i, 3]:
+            return i  # the eye came inside it (a moving object): treat as near
+        alpha = math.asin(spheres[i, 3] / dist)
+        cosang = (cx * ax + cy * ay + cz * az) / dist
+        ang = math.acos(min(1.0, max(-1.0, cosang)))
+        if ang > alpha + lim:
+            continue
+        if obj_kind[i] == K_CYLINDER:
+            # the angle from a to the cylinder's axis segment, less the cylinder's angular radius there
+            bx = obj_geom[i, 0] - px
+            by = obj_geom[i, 1] - py
+            bz = obj_geom[i, 2] - pz
+            best = 10.0
+            for q in range(9):
+                h = obj_geom[i, 13] * q / 8.0
+                qx, qy, qz = bx + h * obj_geom[i, 3], by + h * obj_geom[i, 4], bz + h * obj_geom[i, 5]
+                dq = math.sqrt(qx * qx + qy * qy + qz * qz)
+                if dq <= obj_geom[i, 12]:
+                    best = 0.0
+                    break
+                ca = (qx * ax + qy * ay + qz * az) / dq
+                angq = math.acos(min(1.0, max(-1.0, ca))) - math.asin(obj_geom[i, 12] / dq)
+                if angq < best:
+                    best = angq
+            # the segment sampled at 9 points: allow for the gap between samples
+            seg = obj_geom[i, 13] / 8.0 / max(dist - spheres[i, 3], 1e-9)
+            if best > lim + seg:
+                continue
+        return i
+    return -1
+
+
+@njit(cache=True)
+def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
+                 chirp_tab, dense_tab, small, spheres, amp_tol, tratio_max, kstart, obj_kind, obj_geom, obj_int,
+                 obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
+                 img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out, tiers):
+    """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
+    tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP or TIER_DENSE).
+
+    castfn, framefn, matfn, panofn: the world's variants of the ray cast, the surface frame, the materials and the
+    panorama lookup (WorldRenderer.fns); axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
+    frame; sigma (rad); grid_tab (G, 3), grid_w (G,): the one-surface rule (exponential-map table, weights);
+    probe_tab (P, 3): the probes; chirp_tab (C, 3), dense_tab (D, 3): the chirp and dense rules (equal weights);
+    small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); amp_tol:
+    the texture amplitude (luminance) below which a surface's texture, blurred by the whole acceptance, is too
+    faint to need more than the one-surface rule; tratio_max: the largest ratio of the rays' distances on one
+    surface the one-surface rule takes with a texture above amp_tol (else the chirp rule)."""
+    n = axes.shape[0]
+    G = grid_tab.shape[0]
+    P = probe_tab.shape[0]
+    s = FOOTPRINT * sigma
+    s_dense = DENSE_FOOTPRINT * sigma
+    # the texture seen by the whole acceptance, from a ray's footprint exponent: (sigma / s)^2
+    widen = 1.0 / (FOOTPRINT * FOOTPRINT)
+    for i in range(n):
+        a0 = R[0, 0] * axes[i, 0] + R[0, 1] * axes[i, 1] + R[0, 2] * axes[i, 2]
+        a1 = R[1, 0] * axes[i, 0] + R[1, 1] * axes[i, 1] + R[1, 2] * axes[i, 2]
+        a2 = R[2, 0] * axes[i, 0] + R[2, 1] * axes[i, 1] + R[2, 2] * axes[i, 2]
+        f0 = R[0, 0] * tan1[i, 0] + R[0, 1] * tan1[i, 1] + R[0, 2] * tan1[i, 2]
+        f1 = R[1, 0] * tan1[i, 0] + R[1, 1] * tan1[i, 1] + R[1, 2] * tan1[i, 2]
+        f2 = R[2, 0] * tan1[i, 0] + R[2, 1] * tan1[i, 1] + R[2, 2] * tan1[i, 2]
+        g0 = R[0, 0] * tan2[i, 0] + R[0, 1] * tan2[i, 1] + R[0, 2] * tan2[i, 2]
+        g1 = R[1, 0] * tan2[i, 0] + R[1, 1] * tan2[i, 1] + R[1, 2] * tan2[i, 2]
+        g2 = R[2, 0] * tan2[i, 0] + R[2, 1] * tan2[i, 1] + R[2, 2] * tan2[i, 2]
+        simple = True
+        first = -2
+        tmin = INF
+        tmax = 0.0
+        amp = 0.0
+        acc = 0.0
+        for k in range(G):
+            dx = grid_tab[k, 0] * a0 + grid_tab[k, 1] * f0 + grid_tab[k, 2] * g0
+            dy = grid_tab[k, 0] * a1 + grid_tab[k, 1] * f1 + grid_tab[k, 2] * g1
+            dz = grid_tab[k, 0] * a2 + grid_tab[k, 1] * f2 + grid_tab[k, 2] * g2
+            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+                                     tri_v, bvh_box, bvh_meta)
+            if o < 0 and bg_kind == BG_SKY and dz < 0.0:
+                o = -2  # the sky's horizon is an edge: below it the background is another surface
+            if k == 0:
+                first = o
+            elif o != first:
+                simple = False
+                break
+            if o < 0:
+                acc += grid_w[k] * background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+                continue
+            L, A = shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen, time, obj_kind,
+                             obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                             img_first, img_level, img_data, tri_v, tri_uv)
+            acc += grid_w[k] * L
+            if A > amp:
+                amp = A
+            if t < tmin:
+                tmin = t
+            if t > tmax:
+                tmax = t
+        chirp = simple and amp > amp_tol and tmax > tratio_max * tmin
+        if simple:
+            for k in range(P):
+                dx = probe_tab[k, 0] * a0 + probe_tab[k, 1] * f0 + probe_tab[k, 2] * g0
+                dy = probe_tab[k, 0] * a1 + probe_tab[k, 1] * f1 + probe_tab[k, 2] * g1
+                dz = probe_tab[k, 0] * a2 + probe_tab[k, 1] * f2 + probe_tab[k, 2] * g2
+                t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
+                                         obj_motion, tri_v, bvh_box, bvh_meta)
+                if o < 0 and bg_kind == BG_SKY and dz < 0.0:
+                    o = -2
+                if o != first:
+                    simple = False
+                    break
+        if simple and small.shape[0] > 0:
+            near = _near_small(p[0], p[1], p[2], a0, a1, a2, sigma, small, spheres, obj_kind, obj_geom)
+            if near >= 0 and near != first:
+                simple = False
+        if simple and not chirp:
+            out[i] = acc
+            tiers[i] = TIER_SURFACE
+            continue
+        rule = chirp_tab if simple else dense_tab
+        sr = CHIRP_FOOTPRINT * sigma if simple else s_dense
+        acc = 0.0
+        for k in range(rule.shape[0]):
+            dx = rule[k, 0] * a0 + rule[k, 1] * f0 + rule[k, 2] * g0
+            dy = rule[k, 0] * a1 + rule[k, 1] * f1 + rule[k, 2] * g1
+            dz = rule[k, 0] * a2 + rule[k, 1] * f2 + rule[k, 2] * g2
+            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+                                      tri_v, bvh_box, bvh_meta)
+            if o < 0:
+                acc += background(panofn, dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
+            else:
+                acc += shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 1.0, time,
+                                 obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
+                                 comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
+        out[i] = acc / rule.shape[0]
+        tiers[i] = TIER_CHIRP if simple else TIER_DENSE
+    return out
+
+
+@njit(cache=True)
+def render_dense(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_geom,
+                 obj_int, obj_mat, obj_motion,
+                 mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv,
+                 bvh_box, bvh_meta, bg_kind, bg_par, out):
+    """Receptor values by one fixed rule for every receptor: rays tab (D, 3) (exponential-map table), weights w,
+    footprint s (rad). The reference renderer's kernel."""
+    for i in range(axes.shape[0]):
+        a0 = R[0, 0] * axes[i, 0] + R[0, 1] * axes[i, 1] + R[0, 2] * axes[i, 2]
+        a1 = R[1, 0] * axes[i, 0] + R[1, 1] * axes[i, 1] + R[1, 2] * axes[i, 2]
+        a2 = R[2, 0] * axes[i, 0] + R[2, 1] * axes[i, 1] + R[2, 2] * axes[i, 2]
+        f0 = R[0, 0] * tan1[i, 0] + R[0, 1] * tan1[i, 1] + R[0, 2] * tan1[i, 2]
+        f1 = R[1, 0] * tan1[i, 0] + R[1, 1] * tan1[i, 1] + R[1, 2] * tan1[i, 2]
+        f2 = R[2, 0] * tan1[i, 0] + R[2, 1] * tan1[i, 1] + R[2, 2] * tan1[i, 2]
+        g0 = R[0, 0] * tan2[i, 0] + R[0, 1] * tan2[i, 1] + R[0, 2] * tan2[i, 2]
+        g1 = R[1, 0] * tan2[i, 0] + R[1, 1] * tan2[i, 1] + R[1, 2] * tan2[i, 2]
+        g2 = R[2, 0] * tan2[i, 0] + R[2, 1] * tan2[i, 1] + R[2, 2] * tan2[i, 2]
+        acc = 0.0
+        for k in range(tab.shape[0]):
+            dx = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
+            dy = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
+            dz = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+                                      bvh_box, bvh_meta)
+            if o < 0:
+                acc += w[k] * background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+            else:
+                acc += w[k] * shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+                                        obj_kind,
+                                       obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                                       img_first, img_level, img_data, tri_v, tri_uv)[0]
+        out[i] = acc
+    return out
+
+
+@njit(cache=True)
+def trace_rays(castfn, framefn, matfn, panofn, p, dirs, s, time, kstart, obj_kind, obj_geom, obj_int, obj_mat,
+               obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v,
+               tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out):
+    """The luminance along each ray dirs (m, 3) (unit, world) from p (3,) mm, footprint s (rad): out (m,)."""
+    for k in range(dirs.shape[0]):
+        dx, dy, dz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
+        t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+                                   bvh_box, bvh_meta)
+        if o < 0:
+            out[k] = background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+        else:
+            out[k] = shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+                               obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
+                               comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- the renderer
+def probe_offsets() -> np.ndarray:
+    """(N_PROBES, 2): the probes at PROBE_RADIUS sigma, every 45 deg from the grid's first axis."""
+    th = np.arange(N_PROBES) * 2 * math.pi / N_PROBES
+    return np.c_[np.cos(th), np.sin(th)] * PROBE_RADIUS
+
+
+class WorldRenderer:
+    """The receptor renderer of one eye in one compiled world (guf.vision.world.layout.WorldArrays, or a world
+    with ``compile()``).
+
+    ``render(p_W_mm, R_WE, time_ms=0.0)`` returns the receptor values (n,) for the eye at p_W_mm (3,) mm with
+    eye-to-world rotation R_WE (3, 3), at time_ms (moving objects); ``tiers`` after a frame holds each receptor's
+    tier (TIER_SURFACE, TIER_CHIRP, TIER_DENSE). ``reference(p, R, n_rays)`` is the converged reference (every
+    receptor by a
+    dense sunflower of n_rays rays).
+    """
+
+    def __init__(self, eye, world):
+        from guf.vision.render.special import tangent_basis
+
+        self.eye = eye
+        self.world = world
+        A = world.compile() if hasattr(world, "compile") else world
+        self.arrays = A
+        d = np.ascontiguousarray(eye.directions_E, dtype=float)
+        t1, t2 = tangent_basis(d)
+        self.axes, self.tan1, self.tan2 = d, np.ascontiguousarray(t1), np.ascontiguousarray(t2)
+        self.sigma = float(eye.sigma_rad)
+        gxy, gw = gauss_hermite_product(GH_NODES, GH_SIGMA1)
+        # the axis ray first: the receptor's surface is the one its axis meets
+        first = np.argsort(np.hypot(gxy[:, 0], gxy[:, 1]), kind="stable")
+        self.grid_tab, self.grid_w = offset_table(gxy[first], self.sigma), np.ascontiguousarray(gw[first])
+        self.probe_tab = offset_table(probe_offsets(), self.sigma)
+        lo, hi = A.luminance_range
+        self.amp_tol = AMP_TOL * (hi - lo)
+        # the chirp and dense rules: Gaussian sunflowers of equal weights
+        self.dense_tab = offset_table(sunflower(N_DENSE, math.sqrt(1.0 - DENSE_FOOTPRINT ** 2))[0], self.sigma)
+        self.chirp_tab = offset_table(sunflower(N_CHIRP, math.sqrt(1.0 - CHIRP_FOOTPRINT ** 2))[0], self.sigma)
+        # the objects sorted by kind (the kernels loop over each kind's rows)
+        order = np.argsort(A.obj_kind, kind="stable")
+        self.order = order
+        self.kstart = np.searchsorted(A.obj_kind[order], np.arange(K_MESH + 2)).astype(np.int64)
+        self.obj_kind = np.ascontiguousarray(A.obj_kind[order])
+        self.geom0 = np.ascontiguousarray(A.obj_geom[order])
+        self.obj_int = np.ascontiguousarray(A.obj_int[order])
+        self.obj_mat = np.ascontiguousarray(A.obj_mat[order])
+        self.obj_motion = np.ascontiguousarray(A.obj_motion[order])
+        self.moving = bool(np.any(self.obj_motion[:, 0:3] != 0.0))
+        self.spheres0 = bounding_spheres(self.obj_kind, self.geom0, self.obj_int, A.tri_v)
+        self.finite = np.isfinite(self.spheres0[:, 3])
+        self.tiers = np.zeros(eye.n_receptors, np.int64)
+        # the kernels' variant: mesh code, image and panorama lookups only where the world has them
+        used = set(A.mat_kind[self.obj_mat].tolist())
+        planar = self.kstart[K_DISC + 1] == self.kstart[-1]
+        self.fns = (cast_all if self.kstart[K_MESH + 1] > self.kstart[K_MESH] else cast_analytic,
+                    frame_planar if planar else surface_frame,
+                    material_sines if used <= {0, M_SINES} else (material_all if M_IMAGE in used
+                                                                 else material_procedural),
+                    panorama_real if A.bg_kind == BG_PANORAMA else panorama_none)
+        self._rest = (A.mat_kind, A.mat_mean, A.mat_par, A.mat_comp_start, A.comp, A.img_first, A.img_level,
+                      A.img_data, A.tri_v, A.tri_uv, A.bvh_box, A.bvh_meta, A.bg_kind, A.bg_par)
+
+    def _at(self, time_ms: float):
+        """(geometry, bounding spheres) at time_ms: analytic objects moved by their velocity (meshes stay, the
+        kernels move the ray instead)."""
+        if not self.moving or time_ms == 0.0:
+            return self.geom0, self.spheres0
+        shift = self.obj_motion[:, 0:3] * time_ms
+        g = self.geom0.copy()
+        mesh = self.obj_kind == K_MESH
+        g[~mesh, 0:3] += shift[~mesh]
+        sp = self.spheres0.copy()
+        sp[:, 0:3] += shift
+        return g, sp
+
+    def kernel_args(self, time_ms: float = 0.0) -> tuple:
+        """The world's arrays in the kernels' order, at time_ms."""
+        g, _ = self._at(time_ms)
+        return (self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion) + self._rest
+
+    def render(self, p_W_mm, R_WE, time_ms: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
+        """Receptor values (n,) into out (default a new array)."""
+        p = np.ascontiguousarray(p_W_mm, dtype=float)
+        R = np.ascontiguousarray(R_WE, dtype=float)
+        out = np.empty(self.eye.n_receptors) if out is None else out
+        g, sp = self._at(float(time_ms))
+        small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
+        return render_frame(*self.fns, p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
+                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, small, sp, self.amp_tol,
+                            TRATIO_MAX, self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
+                            *self._rest, out, self.tiers)
+
+    def luminance(self, p_W_mm, dirs_W, s_rad: float = 0.0, time_ms: float = 0.0) -> np.ndarray:
+        """The world's luminance along rays dirs_W (m, 3) (unit, world) from p_W_mm, each pre-filtered by an angular
+        footprint of s_rad (a camera image's pixel: guf eye render)."""
+        d = np.ascontiguousarray(np.asarray(dirs_W, float).reshape(-1, 3))
+        out = np.empty(d.shape[0])
+        return trace_rays(*self.fns, np.ascontiguousarray(p_W_mm, dtype=float), d, float(s_rad), float(time_ms),
+                          *self.kernel_args(float(time_ms)), out)
+
+    def reference(self, p_W_mm, R_WE, n_rays: int = 4096, time_ms: float = 0.0) -> np.ndarray:
+        """The reference: every receptor by a Gaussian sunflower of n_rays rays, each pre-filtered by a footprint
+        of 2 / sqrt(n_rays) sigma (the rays' spacing), the sunflower narrowed to keep the total sigma."""
+        f = 2.0 / math.sqrt(n_rays)
+        xy, w = sunflower(n_rays, math.sqrt(1.0 - f * f))
+        tab = offset_table(xy, self.sigma)
+        out = np.empty(self.eye.n_receptors)
+        return render_dense(*self.fns, np.ascontiguousarray(p_W_mm, dtype=float),
+                            np.ascontiguousarray(R_WE, dtype=float),
+                            float(time_ms), self.axes, self.tan1, self.tan2, tab, np.ascontiguousarray(w),
+                            f * self.sigma, *self.kernel_args(float(time_ms)), out)

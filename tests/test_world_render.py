@@ -1,0 +1,234 @@
+"""The ray-casting renderer of any pose in any world (issue 17, guf.vision.world.render).
+
+Authorities: analytic ray-surface intersections; the independent fine reference of today's renderer
+(guf.vision.render.render_fine: a pre-filtered 401-grid of its own ray caster) and the soft-rule tables;
+the blurred-grating closed form and the HR-EMD closed form (guf.vision.emd); the identity between a turning
+drum and an eye turning the other way; the issue's accuracy bound (99th percentile 1 %, max 3 % of the luminance
+range) at random poses and attitudes, against a reference shown converged.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from guf.vision.eye import Eye, attitude_from_angles
+from guf.vision.scene import arena, corridor
+from guf.vision.world import render as wr
+from guf.vision.world.layout import K_CYLINDER, K_PLANE, K_SPHERE
+from guf.vision.world.spec import world_from_data, world_from_scene
+
+SLOW = os.environ.get("GUF_SLOW") == "1"
+EYE = Eye.icosphere()
+VISION_CORRIDOR = dict(width_mm=100.0, floor_wavelength_mm=100.0, wall_wavelength_mm=40.0)
+
+
+def _cast(ren, p, d, time_ms=0.0):
+    A = ren.kernel_args(time_ms)
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    return wr.cast_all(*p, *d, time_ms, A[0], A[2], A[3], A[5], ren.arrays.tri_v, ren.arrays.bvh_box,
+                       ren.arrays.bvh_meta)
+
+
+def _objects_world(objects, background=None):
+    data = {"world": {"name": "t", "free_space": {"min_mm": [-500, -500, -500], "max_mm": [500, 500, 500],
+                                                 "clearance_mm": 0.0},
+                      "background": background or {"kind": "uniform", "luminance": 0.5}},
+            "objects": objects}
+    return world_from_data(data)
+
+
+def test_rays_meet_each_primitive_where_geometry_says():
+    """Distances to a plane, a rectangle (and past its edge), a disc, a finite cylinder from outside and inside,
+    and a sphere, against the closed forms."""
+    tex = {"kind": "uniform", "mean_luminance": 0.3}
+    w = _objects_world([
+        {"kind": "plane", "name": "floor", "point_mm": [0, 0, -100], "normal": [0, 0, 1], "texture": tex},
+        {"kind": "rect", "name": "card", "centre_mm": [200, 0, 0], "normal": [-1, 0, 0], "u_axis": [0, 1, 0],
+         "size_mm": [40, 20], "texture": tex},
+        {"kind": "disc", "name": "coin", "centre_mm": [0, 200, 0], "normal": [0, -1, 0], "radius_mm": 15,
+         "texture": tex},
+        {"kind": "cylinder", "name": "post", "base_mm": [0, -200, -50], "axis": [0, 0, 1], "radius_mm": 10,
+         "height_mm": 100, "caps": False, "solid": "none", "texture": tex},
+        {"kind": "sphere", "name": "ball", "centre_mm": [-150, 0, 0], "radius_mm": 25, "texture": tex},
+    ])
+    ren = wr.WorldRenderer(EYE, w)
+    names = [w.surface_names[i] for i in ren.order] if hasattr(w, "surface_names") else None
+    p = np.zeros(3)
+
+    def hit(d):
+        t, o, *_ = _cast(ren, p, d)
+        return t, (names[o] if names is not None and o >= 0 else o)
+
+    t, _ = hit([0, 0, -1])
+    assert t == pytest.approx(100.0, rel=1e-12)
+    t, _ = hit([1, 0, 0])
+    assert t == pytest.approx(200.0, rel=1e-12)
+    t, _ = hit([200, 19.9, 9.9])  # inside the 40 x 20 card
+    assert t == pytest.approx(math.sqrt(200**2 + 19.9**2 + 9.9**2), rel=1e-12)
+    t, o = hit([200, 20.1, 0])  # just past its edge: the ray goes on to the floor? it rises: nothing
+    assert o == -1 or t > 1000
+    t, _ = hit([0, 1, 0])
+    assert t == pytest.approx(200.0, rel=1e-12)
+    t, _ = hit([0, -1, 0])  # the post's near side
+    assert t == pytest.approx(190.0, rel=1e-12)
+    t, _ = hit([0, -200, 60])  # over the post's top (height 100 from z = -50): misses it
+    assert t > 220
+    t, _ = hit([-1, 0, 0])
+    assert t == pytest.approx(125.0, rel=1e-12)
+    # from inside the tube, the far wall
+    t, _ = _cast(ren, np.array([0.0, -200.0, 0.0]), [1, 0, 0])[:2]
+    assert t == pytest.approx(10.0, rel=1e-12)
+
+
+def test_the_kinds_are_sorted_and_flagged_for_the_kernels():
+    w = world_from_scene(corridor(**VISION_CORRIDOR))
+    ren = wr.WorldRenderer(EYE, w)
+    assert list(ren.kstart) == [0, 3, 3, 3, 3, 3, 3]
+    assert ren.fns[0] is wr.cast_analytic and ren.fns[1] is wr.frame_planar and ren.fns[2] is wr.material_sines
+    ren = wr.WorldRenderer(EYE, world_from_scene(arena()))
+    assert ren.fns[1] is wr.surface_frame and ren.obj_kind.tolist() == sorted(ren.obj_kind.tolist())
+    assert {K_PLANE, K_CYLINDER} <= set(ren.obj_kind.tolist()) and K_SPHERE not in ren.obj_kind
+
+
+@pytest.mark.parametrize("scene, pose", [
+    (corridor(**VISION_CORRIDOR), ((0.0, 0.0, 50.0), (0.0, 0.0, 0.0))),
+    (corridor(**VISION_CORRIDOR), ((30.0, -20.0, 80.0), (35.0, -20.0, 40.0))),
+    (arena(), ((10.0, -20.0, 40.0), (-70.0, 30.0, 25.0))),
+])
+def test_the_reference_agrees_with_the_independent_fine_reference(scene, pose):
+    """The new reference (its own caster, shading and quadrature) against today's fine reference (a pre-filtered
+    401 grid of another caster): within 0.3 % of the luminance range at every receptor, and converged."""
+    from guf.vision.render import render_fine
+
+    p, (yaw, pitch, roll) = np.array(pose[0]), pose[1]
+    R = attitude_from_angles(math.radians(yaw), math.radians(pitch), math.radians(roll))
+    ren = wr.WorldRenderer(EYE, world_from_scene(scene))
+    lo, hi = ren.arrays.luminance_range
+    sel = np.arange(0, EYE.n_receptors, 11)
+    ref = ren.reference(p, R, 16384)
+    coarse = ren.reference(p, R, 4096)
+    fine = render_fine(EYE, scene.arrays(), p, R, n_grid=201, receptors=sel)
+    assert np.max(np.abs(ref[sel] - fine)) / (hi - lo) < 0.003
+    assert np.max(np.abs(coarse - ref)) / (hi - lo) < 0.003
+
+
+def test_the_default_corridor_agrees_with_the_tables_within_the_bound():
+    """The planar experiment's fast path (the soft-rule tables: head level, heading +x) and the new renderer
+    see the same corridor: the tables may stay only where they agree within the accuracy bound."""
+    from guf.vision.render import Renderer
+
+    sc = corridor(**VISION_CORRIDOR)
+    tab = Renderer.of(EYE, sc, method="table", table_cache=False)
+    ren = wr.WorldRenderer(EYE, world_from_scene(sc))
+    lo, hi = ren.arrays.luminance_range
+    for p in ((0.0, 0.0, 50.0), (5.0, 10.0, 30.0)):
+        e = np.abs(tab.render(np.array(p), np.eye(3)) - ren.render(np.array(p), np.eye(3))) / (hi - lo)
+        assert np.percentile(e, 99) <= 0.01 and e.max() <= 0.03
+
+
+def _check(name, n, seed):
+    from guf.vision.world.check import eye_check
+    from guf.vision.world.presets import preset_world
+
+    return eye_check(preset_world(name), EYE, n, seed, reference_rays=16384, convergence_poses=1, timing_s=0.05)
+
+
+@pytest.mark.parametrize("name", ["corridor", "arena"])
+def test_random_poses_meet_the_accuracy_bound(name):
+    """Issue 17: at random poses and attitudes (roll and pitch within 60 deg), 99th percentile <= 1 % and
+    max <= 3 % of the luminance range, against a reference converged to 0.3 %."""
+    rep = _check(name, 2, seed=5)
+    assert rep["reference"]["convergence"] < 0.003
+    assert rep["error"]["p99"] <= 0.01 and rep["error"]["max"] <= 0.03, rep["error"]
+
+
+@pytest.mark.skipif(not SLOW, reason="slow: set GUF_SLOW=1 to run")
+@pytest.mark.parametrize("name", ["corridor", "arena", "wind-tunnel", "landing-post", "meadow"])
+def test_random_poses_meet_the_accuracy_bound_in_every_preset(name):
+    rep = _check(name, 8, seed=11)
+    assert rep["reference"]["convergence"] < 0.003
+    assert rep["error"]["p99"] <= 0.01 and rep["error"]["max"] <= 0.03, rep["error"]
+
+
+def test_a_turning_drum_is_the_eye_turning_the_other_way():
+    """A drum spun at omega (texture du/dt = R omega) seen at time t equals the still drum seen by the eye
+    yawed by -omega t: the moving-object path against a rotation of the pose (to rounding)."""
+    spin = 90.0  # deg/s
+    tex = {"kind": "sines", "gratings": [{"wavelength_mm": 2 * math.pi * 150 / 12, "angle_deg": 0.0}],
+           "mean_luminance": 0.5}
+    drum = {"kind": "cylinder", "name": "drum", "base_mm": [0, 0, -1000], "axis": [0, 0, 1], "radius_mm": 150,
+            "height_mm": 2000, "caps": False, "solid": "outside", "texture": tex}
+    still = wr.WorldRenderer(EYE, _objects_world([drum]))
+    moving = wr.WorldRenderer(EYE, _objects_world([{**drum, "motion": {"spin_deg_s": spin}}]))
+    R = attitude_from_angles(0.4, -0.3, 0.5)
+    p = np.zeros(3)
+    t = 137.0
+    yaw = -math.radians(spin) * t / 1000.0
+    Rz = attitude_from_angles(yaw, 0.0, 0.0)
+    np.testing.assert_allclose(moving.render(p, R, t), still.render(p, Rz @ R), atol=1e-9)
+
+
+def test_the_emd_response_to_a_drifting_grating_at_a_random_attitude():
+    """Issue 17: the eye at a random attitude at the axis of a drum of vertical sinusoidal stripes, the drum
+    turning at 4.55 Hz temporal frequency; detectors whose two receptors look within 3 deg of the horizon see a
+    drifting grating of the drum's wavelength: their mean response is the closed form (guf.vision.emd) with the
+    acceptance's blur and the pair's azimuth difference, within 2 %."""
+    from guf.vision.emd import EMDArray, grating_response_closed_form
+
+    n_cycles, radius = 12, 150.0
+    lam = 2 * math.pi / n_cycles
+    hz = 4.55
+    spin = math.degrees(hz * lam)  # deg/s
+    tex = {"kind": "sines", "gratings": [{"wavelength_mm": 2 * math.pi * radius / n_cycles, "angle_deg": 0.0,
+                                          "contrast": 0.8}], "mean_luminance": 0.5}
+    drum = {"kind": "cylinder", "name": "drum", "base_mm": [0, 0, -5000], "axis": [0, 0, 1], "radius_mm": radius,
+            "height_mm": 10000, "caps": False, "solid": "outside", "texture": tex, "motion": {"spin_deg_s": spin}}
+    rng = np.random.default_rng(17)
+    R = attitude_from_angles(rng.uniform(-math.pi, math.pi), math.radians(rng.uniform(-60, 60)),
+                             math.radians(rng.uniform(-60, 60)))
+    dW = EYE.directions_E @ R.T
+    el = np.degrees(np.arcsin(dW[:, 2]))
+    az = np.arctan2(dW[:, 1], dW[:, 0])
+    pairs = [(i, j) for i, j in EYE.pairs if abs(el[i]) < 3 and abs(el[j]) < 3]
+    dpsi = np.array([(az[j] - az[i] + math.pi) % (2 * math.pi) - math.pi for i, j in pairs])
+    keep = np.abs(dpsi) > math.radians(4.0)
+    pairs = [pq for pq, k in zip(pairs, keep) if k]
+    assert len(pairs) >= 4
+    idx = sorted({i for pq in pairs for i in pq})
+    sub = Eye(EYE.directions_E[idx], np.array([(idx.index(i), idx.index(j)) for i, j in pairs]),
+              EYE.acceptance_deg, name="horizon pairs")
+    ren = wr.WorldRenderer(sub, _objects_world([drum]))
+    h = 1.0
+    emd = EMDArray(sub.pairs, h)
+    period = 1000.0 / hz
+    n_settle, n_avg = int(12 * 35.0 / h), int(round(3 * period / h))
+    acc = np.zeros(len(pairs))
+    p = np.zeros(3)
+    for k in range(n_settle + n_avg):
+        out = emd.step(ren.render(p, R, k * h))
+        if k >= n_settle:
+            acc += out
+    got = acc / n_avg
+    # the pattern moves towards +azimuth (texture du/dt > 0 moves the stripes' phase backwards in u)
+    speed = math.radians(spin) / 1000.0  # rad/ms
+    amp = 0.8 * 0.5
+    want = np.array([grating_response_closed_form(amp, lam, -d, speed, blur=math.radians(EYE.acceptance_deg))
+                     for d in dpsi[keep]])
+    np.testing.assert_allclose(got, want, rtol=0.02, atol=0.005 * np.abs(want).max())
+
+
+def test_camera_rays_and_receptors_see_the_same_world():
+    """luminance (camera rays) is the shaded world: with a footprint of 0, a floor grating's point values."""
+    w = world_from_scene(corridor(**VISION_CORRIDOR))
+    ren = wr.WorldRenderer(EYE, w)
+    p = np.array([3.0, 4.0, 50.0])
+    d = np.array([[0.3, 0.1, -1.0], [0.5, -0.2, -0.8]])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    L = ren.luminance(p, d, 0.0)
+    t = -p[2] / d[:, 2]
+    x = p[0] + t * d[:, 0]
+    np.testing.assert_allclose(L, 0.5 + 0.5 * np.cos(2 * math.pi * x / 100.0), atol=1e-12)
