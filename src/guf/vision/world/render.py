@@ -414,22 +414,22 @@ def material_all(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_star
 
 @njit(cache=True, inline="always")
 def shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kind, obj_geom, obj_mat,
-              obj_motion,
-              mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv):
+              obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v,
+              tri_uv):
     """(L, A): the luminance of object o hit at ray parameter t along d from the eye at (ox, oy, oz), pre-filtered
     by the ray's Gaussian footprint of angular standard deviation s (rad) projected onto the surface; and A, a
     bound on the texture's amplitude (luminance) that survives a footprint ``sqrt(widen)`` times wider (the
     whole acceptance: how much texture the receptor can see here)."""
-    hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
-    u, v, nx, ny, nz, gux, guy, guz, gvx, gvy, gvz = framefn(o, tri, b1, b2, hx, hy, hz, time, obj_kind,
-                                                                   obj_geom, obj_motion, tri_v, tri_uv)
-    u -= obj_motion[o, 3] * time
-    v -= obj_motion[o, 4] * time
     m = obj_mat[o]
     mk = mat_kind[m]
     mean = mat_mean[m]
-    if mk == 0:
+    if mk == 0:  # a uniform surface: no frame, no footprint
         return mean, 0.0
+    hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
+    u, v, nx, ny, nz, gux, guy, guz, gvx, gvy, gvz = framefn(o, tri, b1, b2, hx, hy, hz, time, obj_kind,
+                                                             obj_geom, obj_motion, tri_v, tri_uv)
+    u -= obj_motion[o, 3] * time
+    v -= obj_motion[o, 4] * time
     # the footprint: an isotropic Gaussian of std s t across the ray, projected along d onto the tangent plane.
     # Basis across the ray: a = d x n (in the surface, unstretched), b = d x a (stretched by 1 / |n.d|)
     nd = nx * dx + ny * dy + nz * dz
