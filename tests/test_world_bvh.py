@@ -19,31 +19,12 @@ from guf.vision.world.bvh import STACK_SIZE, build_bvh, cast_mesh_rays, mesh_hit
 # meshes
 # --------------------------------------------------------------------------
 def icosphere(level: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V, 3), faces (F, 3)) of an icosahedron subdivided level times onto the sphere (mm)."""
-    p = (1 + 5**0.5) / 2
-    V = [(-1, p, 0), (1, p, 0), (-1, -p, 0), (1, -p, 0), (0, -1, p), (0, 1, p), (0, -1, -p), (0, 1, -p),
-         (p, 0, -1), (p, 0, 1), (-p, 0, -1), (-p, 0, 1)]
-    V = [np.array(v, float) / np.linalg.norm(v) for v in V]
-    F = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11),
-         (6, 2, 10), (8, 6, 7), (9, 8, 1)]
-    for _ in range(level):
-        cache: dict = {}
+    """(vertices (V, 3), faces (F, 3)) of an icosahedron subdivided level times onto the sphere (mm): the eye's
+    construction (guf.vision.eye.icosphere) scaled to ``radius``."""
+    from guf.vision.eye import icosphere as unit_icosphere
 
-        def mid(a, b):
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = V[a] + V[b]
-                V.append(m / np.linalg.norm(m))
-                cache[key] = len(V) - 1
-            return cache[key]
-
-        F2 = []
-        for a, b, c in F:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
-            F2 += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
-        F = F2
-    return radius * np.array(V), np.array(F, dtype=np.int64)
+    V, F = unit_icosphere(level)
+    return radius * V, np.asarray(F, dtype=np.int64)
 
 
 def box_mesh(n: int, half: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -56,12 +56,11 @@ def test_rays_meet_each_primitive_where_geometry_says():
         {"kind": "sphere", "name": "ball", "centre_mm": [-150, 0, 0], "radius_mm": 25, "texture": tex},
     ])
     ren = wr.WorldRenderer(EYE, w)
-    names = [w.surface_names[i] for i in ren.order] if hasattr(w, "surface_names") else None
     p = np.zeros(3)
 
     def hit(d):
         t, o, *_ = _cast(ren, p, d)
-        return t, (names[o] if names is not None and o >= 0 else o)
+        return t, o
 
     t, _ = hit([0, 0, -1])
     assert t == pytest.approx(100.0, rel=1e-12)
@@ -69,8 +68,8 @@ def test_rays_meet_each_primitive_where_geometry_says():
     assert t == pytest.approx(200.0, rel=1e-12)
     t, _ = hit([200, 19.9, 9.9])  # inside the 40 x 20 card
     assert t == pytest.approx(math.sqrt(200**2 + 19.9**2 + 9.9**2), rel=1e-12)
-    t, o = hit([200, 20.1, 0])  # just past its edge: the ray goes on to the floor? it rises: nothing
-    assert o == -1 or t > 1000
+    t, o = hit([200, 20.1, 0])  # just past its edge, level: nothing else lies that way
+    assert o == -1 and t == math.inf
     t, _ = hit([0, 1, 0])
     assert t == pytest.approx(200.0, rel=1e-12)
     t, _ = hit([0, -1, 0])  # the post's near side

@@ -691,3 +691,33 @@ def check_figure_path(path, what: str = "figure") -> Path:
         raise OutputPathError(f"{what} {str(path)!r} passes through {str(base)!r}, which is not a folder")
     _check_writable_folder(base, what)
     return path
+
+
+# ---------------------------------------------------------------------- TOML input files
+def parse_toml(text: str, source: str, error: type[GufError], what: str) -> dict:
+    """The data of TOML ``text``, or ``error`` (one line naming ``source``): not valid TOML, or tables nested too
+    deeply to be a ``what`` ("config", "world")."""
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{source}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{source}: not a {what}: its tables or arrays are nested too deeply") from None
+    except ValueError as e:  # e.g. an integer with more digits than Python converts
+        raise error(f"{source}: not valid TOML: {str(e).splitlines()[0]}") from None
+
+
+def read_toml_text(path: Path, error: type[GufError], what: str) -> str:
+    """The text of the TOML file ``path``, or ``error`` (one line): no such ``what`` file, not UTF-8 text, or
+    unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"no {what} file {str(path)!r}")
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not a TOML file (TOML is UTF-8 text; byte {e.start} is not)") from None
+    except OSError as e:
+        raise error(f"{path}: cannot be read: {e.strerror}") from None

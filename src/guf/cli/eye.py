@@ -44,18 +44,15 @@ def load_eye_map(path, acceptance_deg):
 
 
 def load_world_arg(name_or_path):
-    """A world from ``--world``: a preset's name (guf.vision.world.presets.PRESETS) or a world file (TOML); a
-    GufError naming the problem otherwise."""
-    from pathlib import Path
+    """A world from ``--world``: a preset's name or a world file (guf.vision.world.presets.world_of); a
+    GufError naming ``--world`` and the problem otherwise."""
+    from guf.vision.world.presets import world_of
+    from guf.vision.world.spec import WorldError
 
-    from guf.vision.world.presets import PRESETS, preset_world
-    from guf.vision.world.spec import load_world
-
-    if name_or_path in PRESETS:
-        return preset_world(name_or_path)
-    if Path(name_or_path).suffix.lower() == ".toml" or Path(name_or_path).exists():
-        return load_world(name_or_path)
-    raise GufError(f"--world {name_or_path!r} is neither a preset ({', '.join(PRESETS)}) nor a world file (.toml)")
+    try:
+        return world_of(name_or_path)
+    except WorldError as e:
+        raise WorldError(f"--world: {e}") from None
 
 
 @click.group()

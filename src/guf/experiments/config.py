@@ -14,11 +14,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from guf.errors import GufError
 from guf.io import safe_name
@@ -101,7 +100,6 @@ class SceneConfig(_Section):
     world: str | None = Field(None, description="a world instead of the named scene: a preset (corridor, arena, "
                               "wind-tunnel, landing-post, meadow, terrain-mesh) or a world file (TOML; a relative "
                               "path is relative to the working directory), rendered by the ray-casting renderer")
-    _world: object = PrivateAttr(None)
 
     @model_validator(mode="before")
     @classmethod
@@ -119,7 +117,7 @@ class SceneConfig(_Section):
                 raise ValueError("give scene.name (and scene.params) or scene.world, not both")
             from guf.vision.world.presets import world_of
 
-            self._world = world_of(self.world)  # WorldError (a ValueError) names the file and the field
+            world_of(self.world)  # loaded (and kept) now; WorldError (a ValueError) names the file and the field
             return self
         from guf.vision.scene import make_scene
 
@@ -130,11 +128,9 @@ class SceneConfig(_Section):
         """The scene (guf.vision.scene.Scene; world frame, lengths in mm) made by ``make_scene(name, **params)``,
         or the world (guf.vision.world.spec.World) when ``world`` is given."""
         if self.world is not None:
-            if self._world is None:
-                from guf.vision.world.presets import world_of
+            from guf.vision.world.presets import world_of
 
-                self._world = world_of(self.world)
-            return self._world
+            return world_of(self.world)  # the same World as at validation (world_of keeps it)
         from guf.vision.scene import make_scene
 
         return make_scene(self.name, **self.params)
@@ -532,12 +528,13 @@ class ExperimentConfig(_Section):
                                      "(scene.world) is rendered by 'world' (or 'auto')")
                 from guf.vision.calibrate import calibration_path_mm
 
-                for q in calibration_path_mm():  # the vision calibration flies these poses in the world
-                    try:
-                        sc.check_pose(q, clearance_mm=0.0)
-                    except ValueError as e:
-                        raise ValueError(f"scene.world {sc.name!r}: the vision calibration's path (along x "
-                                         f"through (0, 0, {q[2]:g}) mm) leaves the free space: {e}") from None
+                P = calibration_path_mm()  # the vision calibration flies these poses in the world
+                i, where = sc.first_outside(P)
+                if i >= 0:
+                    q = P[i]
+                    raise ValueError(f"scene.world {sc.name!r}: the vision calibration's path (along x through "
+                                     f"(0, 0, {q[2]:g}) mm) leaves the free space: eye at ({q[0]:g}, {q[1]:g}, "
+                                     f"{q[2]:g}) mm is {where}")
         if not self.plant.six_dof:
             d = self.disturbances
             lateral = ([("disturbances.wind_m_s.1", d.wind_m_s[1])]
@@ -638,31 +635,18 @@ def validate(data: dict, source: str = "config") -> ExperimentConfig:
 
 def loads(text: str, source: str = "config") -> ExperimentConfig:
     """An ExperimentConfig from TOML text (ConfigError naming ``source`` and the field when it is not one)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{source}: not valid TOML: {e}") from None
-    except RecursionError:
-        raise ConfigError(f"{source}: not a config: its tables or arrays are nested too deeply") from None
-    except ValueError as e:  # e.g. an integer with more digits than Python converts
-        raise ConfigError(f"{source}: not valid TOML: {str(e).splitlines()[0]}") from None
-    return validate(data, source)
+    from guf.io import parse_toml
+
+    return validate(parse_toml(text, source, ConfigError, "config"), source)
 
 
 def load(path) -> ExperimentConfig:
     """Read and validate an experiment config file (TOML; values carry their units in their names:
     duration_ms, speed_m_s, ...): the ExperimentConfig with every default filled in. ConfigError for a
     missing file, bad TOML or an invalid field (naming the file and the field)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"no config file {str(path)!r}")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{path}: not a TOML file (TOML is UTF-8 text; byte {e.start} is not)") from None
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot be read: {e.strerror}") from None
-    return loads(text, source=str(path))
+    from guf.io import read_toml_text
+
+    return loads(read_toml_text(Path(path), ConfigError, "config"), source=str(path))
 
 
 # ---------------------------------------------------------------------- dotted paths

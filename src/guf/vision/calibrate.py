@@ -32,6 +32,12 @@ from guf.vision.filters import (MatchedFilter, Motion, VelocityFit, corridor_for
 from guf.vision.render import Renderer
 
 HEIGHT_MM = 60.0
+#: the calibration's recordings (mm/ms): the forward sweep's speeds, the vertical sweep's climb rates and the
+#: forward speeds they are flown at, and the vertical recordings' averaging window (ms)
+FORWARD_SPEEDS = np.linspace(0.0, 0.5, 21)
+VERTICAL_SPEEDS = np.linspace(-0.1, 0.1, 9)
+CLIMB_FORWARD_SPEEDS = (0.0, 0.25)
+CLIMB_AVERAGE_MS = 300.0
 OPERATING_POINT = 0.25
 
 
@@ -65,9 +71,7 @@ def calibrate(out: Path, eye: Eye | None = None, emd: EMDParams = EMDParams(), a
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     eye = eye or Eye.icosphere()
-    vx = np.linspace(0.0, 0.5, 21)
-    vz = np.linspace(-0.1, 0.1, 9)
-    v_fwds = (0.0, 0.25)
+    vx, vz, v_fwds = FORWARD_SPEEDS, VERTICAL_SPEEDS, CLIMB_FORWARD_SPEEDS
     steps = 2 + vx.size + len(v_fwds) * vz.size + (3 if figures else 0)
     with progress_bar(steps, desc="vision calibration", unit="step", enabled=progress, delay=0.5,
                       dynamic_ncols=True) as bar:
@@ -89,8 +93,7 @@ def _calibrate(out, eye, emd, average_ms, scene, figures, render_method, vx, vz,
     runs = []
     for v in vx:
         bar.set_postfix_str(f"forward {v:.3f} m/s")
-        runs.append(record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms), emd=emd,
-                           renderer=ren, keep_series=True))
+        runs.append(record(eye, sc, forward_motion(v, average_ms), emd=emd, renderer=ren, keep_series=True))
         bar.update(1)
     eps_x = np.array([r[0] for r in runs])
     fx = mx.output(eps_x)
@@ -99,12 +102,10 @@ def _calibrate(out, eye, emd, average_ms, scene, figures, render_method, vx, vz,
     fz = {}
     eps_z = {}
     for v_fwd in v_fwds:
-        # a shorter window keeps the climbing/sinking eye between 15 and 105 mm above the floor
         rows = []
         for v in vz:
             bar.set_postfix_str(f"vertical {v:+.3f} m/s at {v_fwd:g} m/s forward")
-            rows.append(record(eye, sc, Motion((0.0, 0.0, HEIGHT_MM), (v_fwd, 0.0, v), average_ms=300.0),
-                               emd=emd, renderer=ren)[0])
+            rows.append(record(eye, sc, climb_motion(v_fwd, v), emd=emd, renderer=ren)[0])
             bar.update(1)
         eps_z[v_fwd] = np.array(rows)
         fz[v_fwd] = mz.output(eps_z[v_fwd])
@@ -178,22 +179,26 @@ def calibration_key(eye: Eye, scene, emd: EMDParams, render_method: str = "auto"
     return h.hexdigest()[:16]
 
 
+def forward_motion(v_mm_ms: float, average_ms: float = 600.0) -> Motion:
+    """A recording of the forward sweep: along x through (0, 0, HEIGHT_MM) at v_mm_ms."""
+    return Motion((0.0, 0.0, HEIGHT_MM), (v_mm_ms, 0.0, 0.0), average_ms=average_ms)
+
+
+def climb_motion(v_fwd_mm_ms: float, v_mm_ms: float) -> Motion:
+    """A recording of the vertical sweep: climbing at v_mm_ms while flying forward at v_fwd_mm_ms (a shorter
+    window keeps the eye between 15 and 105 mm above the floor)."""
+    return Motion((0.0, 0.0, HEIGHT_MM), (v_fwd_mm_ms, 0.0, v_mm_ms), average_ms=CLIMB_AVERAGE_MS)
+
+
 def calibration_path_mm(average_ms: float = 600.0, every: int = 10) -> np.ndarray:
-    """Eye positions (n, 3) mm the calibration's recordings fly (every ``every``-th frame of each, and its ends):
-    along x through (0, 0, HEIGHT_MM) at every forward speed, and the climbs and sinks at 0 and 0.25 m/s, so a
-    world can be checked before it is calibrated in."""
-    vx = np.linspace(0.0, 0.5, 21)
-    vz = np.linspace(-0.1, 0.1, 9)
-    motions = [Motion((0.0, 0.0, HEIGHT_MM), (v, 0.0, 0.0), average_ms=average_ms) for v in vx]
-    motions += [Motion((0.0, 0.0, HEIGHT_MM), (vf, 0.0, v), average_ms=300.0) for vf in (0.0, 0.25) for v in vz]
+    """Eye positions (n, 3) mm the calibration's recordings fly (every ``every``-th frame of each, and its last):
+    the forward sweep and the climbs and sinks, so a world can be checked before it is calibrated in."""
+    motions = [forward_motion(v, average_ms) for v in FORWARD_SPEEDS]
+    motions += [climb_motion(vf, v) for vf in CLIMB_FORWARD_SPEEDS for v in VERTICAL_SPEEDS]
     pts = []
     for m in motions:
-        v = np.asarray(m.velocity_mm_ms, float)
-        n_settle = int(round(m.settle_ms / m.dt_ms))
-        n = n_settle + int(round(m.average_ms / m.dt_ms))
-        p0 = np.asarray(m.at_mm, float) - v * ((n_settle + 0.5 * (n - n_settle)) * m.dt_ms)
-        ks = np.unique(np.r_[np.arange(0, n, every), n - 1])
-        pts.append(p0 + np.outer(ks * m.dt_ms, v))
+        _, _, P = m.frames()
+        pts.append(P[np.unique(np.r_[np.arange(0, len(P), every), len(P) - 1])])
     return np.unique(np.vstack(pts).round(9), axis=0)
 
 

@@ -48,6 +48,15 @@ class Motion:
     average_ms: float = 1000.0
     dt_ms: float = 5.0  # vision step (200 Hz)
 
+    def frames(self) -> tuple[int, int, np.ndarray]:
+        """(n_settle, n_avg, positions (n_settle + n_avg, 3) mm): the frames of the motion, the first n_settle
+        discarded, the eye at ``at_mm`` in the middle of the averaging window."""
+        v = np.asarray(self.velocity_mm_ms, float)
+        n_settle = int(round(self.settle_ms / self.dt_ms))
+        n_avg = int(round(self.average_ms / self.dt_ms))
+        p0 = np.asarray(self.at_mm, float) - v * ((n_settle + 0.5 * n_avg) * self.dt_ms)
+        return n_settle, n_avg, p0 + v * (np.arange(n_settle + n_avg) * self.dt_ms)[:, None]
+
 
 def record(eye: Eye, scene: Scene, motion: Motion, R_WE=None, emd: EMDParams = EMDParams(),
            renderer: Renderer | None = None, keep_series: bool = False):
@@ -55,14 +64,11 @@ def record(eye: Eye, scene: Scene, motion: Motion, R_WE=None, emd: EMDParams = E
     R = np.eye(3) if R_WE is None else np.asarray(R_WE, float)
     ren = renderer or Renderer.of(eye, scene)
     arr = EMDArray(eye.pairs, motion.dt_ms, emd)
-    v = np.asarray(motion.velocity_mm_ms, float)
-    n_settle = int(round(motion.settle_ms / motion.dt_ms))
-    n_avg = int(round(motion.average_ms / motion.dt_ms))
-    p0 = np.asarray(motion.at_mm, float) - v * ((n_settle + 0.5 * n_avg) * motion.dt_ms)
+    n_settle, n_avg, positions = motion.frames()
     acc = np.zeros(eye.pairs.shape[0])
     series = [] if keep_series else None
     for k in range(n_settle + n_avg):
-        out = arr.step(ren.render(p0 + v * (k * motion.dt_ms), R))
+        out = arr.step(ren.render(positions[k], R))
         if k >= n_settle:
             acc += out
             if keep_series:

@@ -168,7 +168,7 @@ class SplitRule:
 
 def world_renderer(eye: Eye, scene):
     """The ray-casting renderer (guf.vision.world.render.WorldRenderer) of ``eye`` in ``scene``: a Scene made a
-    world (guf.vision.world.spec.world_from_scene), compiled once per scene object."""
+    world (guf.vision.world.spec.world_from_scene)."""
     from guf.vision.world.render import WorldRenderer
     from guf.vision.world.spec import world_from_scene
 

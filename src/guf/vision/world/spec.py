@@ -58,7 +58,6 @@ checked where they are at time 0.
 from __future__ import annotations
 
 import math
-import tomllib
 import types
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Union, get_args, get_origin
@@ -165,6 +164,19 @@ def _as_array(v, name: str, ndim: int, cols: int | None = None, dtype=float) -> 
 
 
 # ---------------------------------------------------------------------- textures
+def _image_array(v):
+    """An image given as an array (the Python API): a finite 2-D float array, or None."""
+    return None if v is None else _as_array(v, "array", 2)
+
+
+def _one_source(model, what: str):
+    """``model`` (an image texture or a panorama) when exactly one of its file and array is given, else a
+    ValueError naming ``what``."""
+    if (model.file is None) == (model.array is None):
+        raise ValueError(f"{what} needs a file or an array (one of them)")
+    return model
+
+
 class Grating(_Section):
     """A sinusoidal grating of a ``sines`` texture: amplitude contrast * mean_luminance (guf.vision.scene.Grating)."""
 
@@ -302,16 +314,11 @@ class ImageTexture(_Section):
     phase_u_deg: Finite = Field(0.0, description="shift along u (deg; 360 = one image)")
     phase_v_deg: Finite = Field(0.0, description="shift along v (deg; 360 = one image)")
 
-    @field_validator("array", mode="before")
-    @classmethod
-    def _array(cls, v):
-        return None if v is None else _as_array(v, "array", 2)
+    _array = field_validator("array", mode="before")(classmethod(lambda cls, v: _image_array(v)))
 
     @model_validator(mode="after")
     def _source(self):
-        if (self.file is None) == (self.array is None):
-            raise ValueError("an image texture needs a file or an array (one of them)")
-        return self
+        return _one_source(self, "an image texture")
 
 
 class NoiseTexture(_Section):
@@ -383,16 +390,11 @@ class PanoramaBackground(_Section):
     gain: Finite = Field(1.0, description="L = offset + gain * image")
     offset: Finite = Field(0.0, description="L = offset + gain * image")
 
-    @field_validator("array", mode="before")
-    @classmethod
-    def _array(cls, v):
-        return None if v is None else _as_array(v, "array", 2)
+    _array = field_validator("array", mode="before")(classmethod(lambda cls, v: _image_array(v)))
 
     @model_validator(mode="after")
     def _source(self):
-        if (self.file is None) == (self.array is None):
-            raise ValueError("a panorama needs a file or an array (one of them)")
-        return self
+        return _one_source(self, "a panorama")
 
 
 BACKGROUND_CLASSES = {"uniform": UniformBackground, "sky": SkyBackground, "panorama": PanoramaBackground}
@@ -802,30 +804,18 @@ def world_from_data(data: dict, source: str = "world", base_dir=".") -> "World":
 
 def loads_world(text: str, source: str = "world", base_dir=".") -> "World":
     """A :class:`World` from TOML text; file paths in it are relative to ``base_dir``."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise WorldError(f"{source}: not valid TOML: {e}") from None
-    except RecursionError:
-        raise WorldError(f"{source}: not a world: its tables or arrays are nested too deeply") from None
-    except ValueError as e:
-        raise WorldError(f"{source}: not valid TOML: {str(e).splitlines()[0]}") from None
-    return world_from_data(data, source, base_dir)
+    from guf.io import parse_toml
+
+    return world_from_data(parse_toml(text, source, WorldError, "world"), source, base_dir)
 
 
 def load_world(path) -> "World":
     """Read and validate a world file (TOML): the :class:`World`, its meshes and images loaded and checked.
     WorldError for a missing file, bad TOML, an invalid field or a missing or broken mesh or image."""
+    from guf.io import read_toml_text
+
     path = Path(path)
-    if not path.is_file():
-        raise WorldError(f"no world file {str(path)!r}")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise WorldError(f"{path}: not a TOML file (TOML is UTF-8 text; byte {e.start} is not)") from None
-    except OSError as e:
-        raise WorldError(f"{path}: cannot be read: {e.strerror}") from None
-    return loads_world(text, source=str(path), base_dir=path.parent)
+    return loads_world(read_toml_text(path, WorldError, "world"), source=str(path), base_dir=path.parent)
 
 
 # ---------------------------------------------------------------------- geometry helpers
