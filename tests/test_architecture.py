@@ -21,7 +21,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 # The layers, lowest first. A module's layer is that of the longest entry that is the module or a package
 # containing it ("guf.plant" covers guf.plant and guf.plant.*).
-LAYERS = ("base", "plant", "design", "vision", "loop", "experiments", "cli", "top")
+LAYERS = ("base", "plant", "design", "vision", "loop", "experiments", "learn", "cli", "top")
 LAYER_OF = {
     "guf.conventions": "base",
     "guf.errors": "base",
@@ -36,6 +36,7 @@ LAYER_OF = {
     "guf.vision": "vision",
     "guf.loop": "loop",
     "guf.experiments": "experiments",
+    "guf.learn": "learn",
     "guf.cli": "cli",
     "guf.__main__": "top",
 }

@@ -13,12 +13,18 @@ python-control). Units inside guf are mg, mm, ms and rad (see :mod:`guf.conventi
   PiecewiseReference, IdealSensors, VisionSensor, LinearController (and the Controller protocol),
   ComparisonModel; one-call loops run_full, run_averaged, run_linear;
 * experiments: ExperimentConfig, load (a config file), validate, preset, run and write (one run),
-  load_spec and run_sweep (sweeps).
+  load_spec and run_sweep (sweeps);
+* learning: FlyEnv, FlyVectorEnv (Gymnasium environments), TaskConfig (guf.learn.ars.learn is ``guf learn``). Importing guf
+  registers its tasks with Gymnasium as ``guf/<name>`` (guf.learn.registry) once gymnasium is imported too,
+  before or after guf, without importing it here.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.abc
+import importlib.util
+import sys
 
 from guf._version import __version__
 
@@ -73,6 +79,10 @@ _API = {
     "RunOutput": "guf.experiments.run",
     "load_spec": "guf.experiments.sweep",
     "run_sweep": "guf.experiments.sweep",
+    # learning (guf.learn)
+    "FlyEnv": "guf.learn.env",
+    "FlyVectorEnv": "guf.learn.env",
+    "TaskConfig": "guf.learn.config",
 }
 
 __all__ = ["__version__", *_API]
@@ -92,3 +102,36 @@ def __getattr__(name: str):
 def __dir__() -> list[str]:
     """This module's attributes and the public names not yet imported."""
     return sorted(set(globals()) | set(__all__))
+
+
+# ---------------------------------------------------------------------------------- Gymnasium registration
+def _register_gym() -> None:
+    from guf.learn.registry import register_tasks
+
+    register_tasks()
+
+
+class _AfterGymnasium(importlib.abc.MetaPathFinder):
+    """Registers guf's tasks right after gymnasium is first imported (gymnasium is not imported by guf)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _register_gym()
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_gym()
+elif not any(isinstance(f, _AfterGymnasium) for f in sys.meta_path):
+    sys.meta_path.insert(0, _AfterGymnasium())

@@ -491,6 +491,16 @@ def config_check(config_file):
     free space."""
     from guf.experiments.config import load
 
+    if _is_task_file(config_file):
+        from guf.learn.config import load as load_task
+
+        cfg = load_task(config_file)
+        click.echo(f"# {config_file}: a valid learning task ({cfg.task.kind}, "
+                   f"{'6 DOF' if cfg.task.six_dof else 'planar'}; guf learn)")
+        from guf.learn.ars import config_text
+
+        click.echo(config_text(cfg), nl=False)
+        return
     if _is_world_file(config_file):
         from guf.vision.world.spec import load_world
 
@@ -500,6 +510,16 @@ def config_check(config_file):
     cfg = load(config_file)
     click.echo(f"# {config_file}: valid; run key {cfg.key()}")
     click.echo(cfg.to_toml(), nl=False)
+
+
+def _is_task_file(path) -> bool:
+    """True if ``path`` is readable TOML whose top level has a [task] table (a learning task, guf.learn.config)."""
+    import tomllib
+
+    try:
+        return isinstance(tomllib.loads(Path(path).read_bytes().decode("utf-8")).get("task"), dict)
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False
 
 
 def _is_world_file(path) -> bool:
@@ -780,6 +800,17 @@ def _register_animate():
 
 
 _register_animate()
+
+
+def _register_learn():
+    """guf learn CONFIG --out DIR and guf tasks (guf.cli.learn over guf.learn)."""
+    from guf.cli.learn import learn_cmd, tasks_cmd
+
+    app.add_command(learn_cmd)
+    app.add_command(tasks_cmd)
+
+
+_register_learn()
 
 
 #: commands after which the console script leaves without tearing the interpreter down (numba's and LLVM's

@@ -61,6 +61,11 @@ class _Section(BaseModel):
         return v
 
 
+#: the base of every config section (strict, frozen, no unknown keys; TOML integers accepted as floats), shared
+#: by guf.learn.config's sections
+Section = _Section
+
+
 class PlantConfig(_Section):
     """The full flapping model (guf.plant.flyplant)."""
 

@@ -181,6 +181,7 @@ class VisionSensor:
         c1 = pc()
         self.emd.restore(state.emd)
         eps = self.emd.step(self.frame)
+        self.last_eps = eps  # the last frame's EMD outputs (guf.learn's emd observation)
         c2 = pc()
         xh, sx = self._est_x(float(self._mx @ eps))
         zh, sz = self._est_z(float(self._mz @ eps))
