@@ -3,7 +3,8 @@ in a fresh kernel and a private working folder, so that they never rot; and they
 
 Short-mode wall times on 2 cores, each notebook alone with a cold cache (the session's private GUF_CACHE_DIR,
 tests/conftest.py): 01 25 s, 02 17 s (a vision calibration with the eye's fast renderer included), 03 9-26 s,
-04 14-25 s (a local Dask cluster of 2 workers); up to 2-3x that on a loaded machine. All four run by default;
+04 14-25 s (a local Dask cluster of 2 workers), 05 10-15 s (5 ARS iterations; its Stable-Baselines3 cells are
+skipped without SB3, and take ~10 s more with it); up to 2-3x that on a loaded machine. All five run by default;
 a notebook whose short run takes over a minute belongs under ``pytest.mark.slow`` (GUF_SLOW=1 runs it)."""
 
 import os
@@ -25,6 +26,7 @@ NOTEBOOKS = [
     "02_fly_the_full_model.ipynb",
     "03_custom_controller.ipynb",
     "04_sweep.ipynb",
+    "05_deep_rl.ipynb",
 ]
 
 

@@ -612,6 +612,22 @@ def _where(loc) -> str:
     return ".".join(str(p) for p in loc) or "(top level)"
 
 
+def validation_message(e: ValidationError) -> str:
+    """Every error of a pydantic ValidationError on one line: ``dotted.path: message (got value)``, joined by
+    "; " (an unknown key says so; a value longer than 80 characters is cut). Shared by guf.learn.config."""
+    lines = []
+    for err in e.errors():
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        msg = msg.removeprefix("Value error, ")
+        got = repr(err.get("input"))
+        got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
+        lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {got})" if err["type"] != "extra_forbidden"
+                                                       and not isinstance(err.get("input"), dict) else ""))
+    return "; ".join(lines)
+
+
 def validate(data: dict, source: str = "config") -> ExperimentConfig:
     """An ExperimentConfig from plain data, or a ConfigError naming every bad field."""
     from guf.vision.scene import SceneError
@@ -621,17 +637,7 @@ def validate(data: dict, source: str = "config") -> ExperimentConfig:
     try:
         return ExperimentConfig.model_validate(data)
     except ValidationError as e:
-        lines = []
-        for err in e.errors():
-            msg = err["msg"]
-            if err["type"] == "extra_forbidden":
-                msg = "unknown key"
-            msg = msg.removeprefix("Value error, ")
-            got = repr(err.get("input"))
-            got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
-            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {got})" if err["type"] != "extra_forbidden"
-                                                           and not isinstance(err.get("input"), dict) else ""))
-        raise ConfigError(f"{source}: " + "; ".join(lines)) from None
+        raise ConfigError(f"{source}: {validation_message(e)}") from None
     except SceneError as e:
         raise ConfigError(f"{source}: scene: {e}") from None
     except RecursionError:

@@ -134,35 +134,48 @@ class RunningStats:
 
 
 # ---------------------------------------------------------------------------------------------- rollouts
-def rollout(batch, thetas: np.ndarray, policy: LinearPolicy, seeds, stats: RunningStats | None = None) -> dict:
-    """Fly one episode per fly of ``batch`` (n flies), fly i with [W | b] = thetas[i] (k, d + 1) from seed
-    seeds[i] (gymnasium's seeding, as guf.learn.env), until every episode has ended. Returns returns (n,),
-    steps (n,), terminated (n,), solved (n,), worst (n, 3), simulated ms (n,); ``stats`` receives every
-    observation seen."""
+def episodes(batch, controller, seeds, record=None) -> dict:
+    """Fly one episode per fly of ``batch`` from seed seeds[i] (gymnasium's seeding, as guf.learn.env) with
+    ``controller(batch, obs) -> actions`` (n, k) until every episode has ended; ``record(batch, obs, live)`` is
+    called at the start and after every step (``live``: the flies that flew it). Returns returns (n,), steps (n,),
+    terminated (n,), solved (n,), worst (n, 3), simulated ms (n,)."""
     from gymnasium.utils import seeding
 
     n = batch.n
     obs = np.zeros((n, batch.obs_size))
     for i in range(n):
         obs[i] = batch.reset(i, seeding.np_random(int(seeds[i]))[0])
-    W, b = thetas[:, :, :-1], thetas[:, :, -1]
     ret = np.zeros(n)
     term = np.zeros(n, dtype=bool)
-    seen = [obs.copy()]
+    if record is not None:
+        record(batch, obs, np.ones(n, dtype=bool))
     while not batch.done.all():
         live = ~batch.done
-        z = (obs - policy.mean) / policy.std
-        act = policy.trim + policy.half * (np.einsum("nkd,nd->nk", W, z) + b)
-        o, r, te, tr, _ = batch.step(act)
+        o, r, te, tr, _ = batch.step(controller(batch, obs))
         obs = np.where(live[:, None], o, obs)
         ret += r
         term |= te
-        seen.append(o[live])
-    if stats is not None:
-        stats.add(np.concatenate(seen))
+        if record is not None:
+            record(batch, o, live)
     solved = np.array([batch.solved(i, bool(term[i])) for i in range(n)])
     return {"returns": ret, "steps": batch.steps.copy(), "terminated": term, "solved": solved,
             "worst": batch.worst.copy(), "sim_ms": batch.T.copy()}
+
+
+def rollout(batch, thetas: np.ndarray, policy: LinearPolicy, seeds, stats: RunningStats | None = None) -> dict:
+    """:func:`episodes` with fly i flown by the linear policy [W | b] = thetas[i] (k, d + 1) (``policy``'s
+    statistics, trim and ranges); ``stats`` receives every observation seen."""
+    W, b = thetas[:, :, :-1], thetas[:, :, -1]
+
+    def act(batch, obs):
+        z = (obs - policy.mean) / policy.std
+        return policy.trim + policy.half * (np.einsum("nkd,nd->nk", W, z) + b)
+
+    seen = []
+    r = episodes(batch, act, seeds, lambda batch, obs, live: seen.append(obs[live]))
+    if stats is not None:
+        stats.add(np.concatenate(seen))
+    return r
 
 
 def evaluate(policy: LinearPolicy, cfg, episodes: int | None = None, seed: int | None = None,

@@ -138,6 +138,7 @@ class FlyBatch:
                               method=p.method, ramp=False, max_tilt_deg=180.0)
         trim = cached_hover_trim(model)
         self.trim_pitch = float(trim.pitch)
+        self._q_trim = _quat_from_euler(np.zeros(1), np.array([self.trim_pitch]), np.zeros(1))[0]
         self.fp = FullPlantParams(self.plant.params, self.plant.wind_packed, int(p.steps_per_beat),
                                   METHODS[p.method], not self.six_dof)
         nthreads = threads if threads is not None else (cfg.learner.threads or os.cpu_count() or 1)
@@ -311,6 +312,7 @@ class FlyBatch:
         "" if it goes on)); inactive flies' entries are zero / False / ""."""
         active = ~self.done if active is None else np.asarray(active, bool) & ~self.done
         a, cmd, clipped = self.commands(actions)
+        self.last_cmd, self.last_clipped = cmd, clipped
         dur = (1.0 / cmd[:, 0]) if self.step_fixed_ms is None else np.full(self.n, self.step_fixed_ms)
         t0 = self.T.copy()
         self._fly(cmd, dur, active)
@@ -328,8 +330,9 @@ class FlyBatch:
         trunc = np.zeros(self.n, dtype=bool)
         reasons = [""] * self.n
         if idx.size:
-            obs[idx] = self.observe(idx)
-            rew[idx], term[idx], why = self._judge(idx, a[idx], dt[idx])
+            err = self.errors(idx)
+            obs[idx] = self.observe(idx, err)
+            rew[idx], term[idx], why = self._judge(idx, a[idx], dt[idx], err)
             for j, i in enumerate(idx):
                 reasons[i] = why[j]
             trunc[idx] = ~term[idx] & (self.T[idx] >= self.cfg.task.duration_ms - 1e-9)
@@ -372,14 +375,13 @@ class FlyBatch:
         eul = _euler(Y[:, 3:7])
         ae = eul.copy()
         ae[:, 1] -= self.trim_pitch
-        qt = _quat_from_euler(np.zeros(1), np.array([self.trim_pitch]), np.zeros(1))[0]
-        tilt = 2.0 * np.arccos(np.clip(np.abs(Y[:, 3:7] @ qt), 0.0, 1.0))
+        tilt = 2.0 * np.arccos(np.clip(np.abs(Y[:, 3:7] @ self._q_trim), 0.0, 1.0))
         return pe, ae, tilt, sp
 
-    def observe(self, idx) -> np.ndarray:
-        """The observations (m, obs_size) of flies ``idx`` now."""
+    def observe(self, idx, errors=None) -> np.ndarray:
+        """The observations (m, obs_size) of flies ``idx`` now (``errors``: theirs from :meth:`errors`, if known)."""
         idx = np.asarray(idx)
-        pe, ae, _, sp = self.errors(idx)
+        pe, ae, _, sp = self.errors(idx) if errors is None else errors
         Y = self.Y[idx]
         planar = not self.six_dof
         pi, ai = ([0, 2], [1]) if planar else ([0, 1, 2], [0, 1, 2])
@@ -400,11 +402,11 @@ class FlyBatch:
             parts += [sp[:, None], (v - sp)[:, None]]
         return np.concatenate(parts, axis=1)
 
-    def _judge(self, idx, a, dt):
-        """(rewards, terminated, reasons) of flies ``idx`` after their step (actions a in edge units, steps dt ms),
-        and their worst errors updated where the evaluation judges them."""
+    def _judge(self, idx, a, dt, errors):
+        """(rewards, terminated, reasons) of flies ``idx`` after their step (actions a in edge units, steps dt ms;
+        ``errors`` theirs from :meth:`errors`), and their worst errors updated where the evaluation judges them."""
         c, t, ev = self.cfg.reward, self.cfg.termination, self.cfg.evaluation
-        pe, ae, tilt, sp = self.errors(idx)
+        pe, ae, tilt, sp = errors
         Y = self.Y[idx]
         hover = self.kind in ("hover", "perturbation")
         pos = pe if hover else pe * np.array([0.0, 1.0, 1.0])

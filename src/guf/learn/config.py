@@ -19,7 +19,7 @@ from typing import Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from guf.experiments.config import ConfigError, EyeConfig, Finite, SceneConfig, Section
+from guf.experiments.config import ConfigError, EyeConfig, Finite, SceneConfig, Section, validation_message
 from guf.learn.registry import TASKS
 
 SOURCES = ("state", "halteres", "vision", "receptors", "emd")
@@ -117,7 +117,7 @@ class TerminationConfig(Section):
     diverged), the attitude beyond ``max_attitude_deg`` from the trim, the position beyond
     ``max_position_error_mm`` from its target (hover and perturbation tasks), the body below the floor."""
 
-    max_attitude_deg: Finite = Field(60.0, gt=0.0, le=180.0)
+    max_attitude_deg: Finite = Field(90.0, gt=0.0, le=180.0, description="as guf.loop.monitor's envelope")
     max_position_error_mm: Finite = Field(20.0, gt=0.0, le=10000.0)
     max_speed_error_m_s: Finite = Field(0.5, gt=0.0, le=5.0, description="speed and corridor tasks")
 
@@ -236,10 +236,6 @@ class TaskConfig(Section):
         return bool({"vision", "receptors", "emd"} & set(self.observation.sources))
 
 
-def _where(loc) -> str:
-    return ".".join(str(p) for p in loc) or "(top level)"
-
-
 def validate(data: dict, source: str = "task") -> TaskConfig:
     """A TaskConfig from plain data, or a ConfigError naming every bad field (one line)."""
     if not isinstance(data, dict):
@@ -247,14 +243,7 @@ def validate(data: dict, source: str = "task") -> TaskConfig:
     try:
         return TaskConfig.model_validate(data)
     except ValidationError as e:
-        lines = []
-        for err in e.errors():
-            msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
-            got = repr(err.get("input"))
-            got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
-            show = err["type"] != "extra_forbidden" and not isinstance(err.get("input"), dict)
-            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {got})" if show else ""))
-        raise ConfigError(f"{source}: " + "; ".join(lines)) from None
+        raise ConfigError(f"{source}: {validation_message(e)}") from None
     except RecursionError:
         raise ConfigError(f"{source}: not a task config: nested too deeply") from None
 

@@ -56,7 +56,7 @@ class FlyEnv(gym.Env):
         """Start an episode (seeded: the same seed, the same episode bit for bit); (observation, info)."""
         super().reset(seed=seed)
         obs = self.batch.reset(0, self.np_random)
-        self._track = [self._sample(None)]
+        self._track = [self._sample(None)] if self.render_mode is not None else []
         return obs, {"t_ms": 0.0}
 
     def step(self, action):
@@ -64,10 +64,10 @@ class FlyEnv(gym.Env):
         b = self.batch
         if b.done[0]:
             raise GufError("the episode has ended (terminated or truncated): call reset() before step()")
-        a, cmd, clipped = b.commands(np.asarray(action, dtype=float).reshape(1, -1))
-        obs, r, term, trunc, why = b.step(a)
-        self._track.append(self._sample(cmd[0]))
-        info = {"t_ms": float(b.T[0]), "clipped": bool(clipped[0]), "reason": why[0]}
+        obs, r, term, trunc, why = b.step(np.asarray(action, dtype=float).reshape(1, -1))
+        if self.render_mode is not None:
+            self._track.append(self._sample(b.last_cmd[0]))
+        info = {"t_ms": float(b.T[0]), "clipped": bool(b.last_clipped[0]), "reason": why[0]}
         if term[0] or trunc[0]:
             info["solved"] = b.solved(0, bool(term[0]))
             info["worst"] = b.worst[0].copy()
