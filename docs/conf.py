@@ -56,7 +56,7 @@ nitpick_ignore_regex = [
     (r"py:(class|obj|data|exc|func|meth|attr|mod)",
      r"(np|numpy|npt|xr|xarray|ct|control|scipy|numba|matplotlib|mpl|plt|click|pydantic|dask|distributed|"
      r"pathlib|os|typing|collections|concurrent|multiprocessing|threading|dataclasses|enum|tomllib|io|"
-     r"contextlib|subprocess|signal|types|abc|tqdm)(\..*)?"),
+     r"contextlib|subprocess|signal|types|abc|tqdm|gymnasium|pydantic_core)(\..*)?"),
     # a private name in a signature (a return annotation such as ``_Matrices``): not documented by design
     (r"py:(class|obj|func)", r"guf(\.\w+)*\._\w+"),
 ]

@@ -62,7 +62,8 @@ def test_action_space_is_the_actuation_modes_with_their_limits():
     f, phi, asym, roll = (COMMAND_LIMITS[k] for k in ("frequency", "mean_stroke", "amplitude_asym", "roll"))
     assert env.batch.action_names == ("frequency_hz", "mean_stroke_deg", "amplitude_asym", "roll_deg")
     np.testing.assert_allclose(env.action_space.low, [f[0] * 1e3, math.degrees(phi[0]), asym[0], math.degrees(roll[0])])
-    np.testing.assert_allclose(env.action_space.high, [f[1] * 1e3, math.degrees(phi[1]), asym[1], math.degrees(roll[1])])
+    np.testing.assert_allclose(env.action_space.high,
+                               [f[1] * 1e3, math.degrees(phi[1]), asym[1], math.degrees(roll[1])])
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([400.0, 0.0, 0.0, 0.0]))
     assert info["clipped"]

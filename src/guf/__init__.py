@@ -14,9 +14,9 @@ python-control). Units inside guf are mg, mm, ms and rad (see :mod:`guf.conventi
   ComparisonModel; one-call loops run_full, run_averaged, run_linear;
 * experiments: ExperimentConfig, load (a config file), validate, preset, run and write (one run),
   load_spec and run_sweep (sweeps);
-* learning: FlyEnv, FlyVectorEnv (Gymnasium environments), TaskConfig (guf.learn.ars.learn is ``guf learn``). Importing guf
-  registers its tasks with Gymnasium as ``guf/<name>`` (guf.learn.registry) once gymnasium is imported too,
-  before or after guf, without importing it here.
+* learning: FlyEnv, FlyVectorEnv (Gymnasium environments), TaskConfig (guf.learn.ars.learn is ``guf learn``).
+  Importing guf registers its tasks with Gymnasium as ``guf/<name>`` (guf.learn.registry) once gymnasium is
+  imported too, before or after guf, without importing it here.
 """
 
 from __future__ import annotations

@@ -253,7 +253,8 @@ def loop_margins(lin, ctrl, sample_ms: float) -> dict:
                      "phase_margins_deg": [float(p) for p in m["phase_margins_deg"]],
                      "gain_may_fall_by": m.get("gain_may_fall_by"), "gain_may_rise_by": m.get("gain_may_rise_by"),
                      "disk_margin_alpha": m.get("disk_margin_alpha"),
-                     "delay_margin_ms": dm, "delay_margin_after_sampling_ms": None if dm is None else dm - sample_ms / 2}
+                     "delay_margin_ms": dm,
+                     "delay_margin_after_sampling_ms": None if dm is None else dm - sample_ms / 2}
     Ac, Bc, Cc, Dc = ctrl
     nc = Ac.shape[0]
     Acl = np.vstack([np.hstack([A + B @ Dc, B @ Cc]), np.hstack([Bc, Ac])]) if nc else A + B @ Dc

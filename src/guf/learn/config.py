@@ -6,7 +6,8 @@ perturbations about the hover trim), what it observes (``observation.sources``),
 (``reward``) and when an episode ends (``termination``: loss of control, or the episode's duration). The
 ``learner`` section configures ``guf learn`` (augmented random search, :mod:`guf.learn.ars`), ``evaluation``
 the fixed episodes a policy is judged on. The tasks registered with Gymnasium are TOML files of this schema
-(``guf/learn/tasks/*.toml``, :data:`TASKS`); ``guf config check`` checks one like an experiment config.
+(``guf/learn/tasks/*.toml``, :data:`guf.learn.registry.TASKS`); ``guf config check`` checks one like an
+experiment config.
 
 Units are in the field names (``_ms``, ``_mm``, ``_m_s``, ``_deg``, ``_hz``, ``_uNm``).
 """

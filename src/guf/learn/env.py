@@ -1,5 +1,6 @@
-"""Gymnasium environments of the flapping fly: :class:`FlyEnv` (one fly) and :class:`FlyVectorEnv` (many flies
-stepped in one compiled call, gymnasium's vector API), for every task of :mod:`guf.learn.config`.
+"""Gymnasium environments of the flapping fly: :class:`~guf.learn.env.FlyEnv` (one fly) and
+:class:`~guf.learn.env.FlyVectorEnv` (many flies stepped in one compiled call, gymnasium's vector API), for
+every task of :mod:`guf.learn.config`.
 
 ``import guf`` registers the tasks under the ``guf/`` namespace (``gymnasium.make("guf/HoverPlanar-v0")``,
 ``gymnasium.make_vec("guf/HoverPlanar-v0", num_envs=64)``; guf.learn.registry). A task's keyword arguments:
@@ -177,7 +178,8 @@ class FlyVectorEnv(VectorEnv):
 
 
 def make_env(**kwargs) -> FlyEnv:
-    """gymnasium's entry point of a registered task (its ``task`` keyword given by :func:`register_tasks`)."""
+    """gymnasium's entry point of a registered task (its ``task`` keyword given by
+    :func:`guf.learn.registry.register_tasks`)."""
     return FlyEnv(**kwargs)
 
 

@@ -1,5 +1,5 @@
 """The tasks guf registers with Gymnasium (``guf/<name>``), importing nothing but gymnasium: guf/__init__.py
-calls :func:`register_tasks` once both guf and gymnasium are imported, whichever comes first."""
+calls :func:`~guf.learn.registry.register_tasks` once both guf and gymnasium are imported, whichever comes first."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ TASKS = {
 
 
 def register_tasks() -> None:
-    """Register every task of :data:`TASKS` as ``guf/<name>`` with its single and vector entry points
+    """Register every task of :data:`~guf.learn.registry.TASKS` as ``guf/<name>`` with its single and vector
+    entry points
     (guf.learn.env; idempotent)."""
     import gymnasium as gym
 
