@@ -69,7 +69,7 @@ def _tiny(tmp_path):
 def test_a_resumed_run_continues_bit_for_bit(tmp_path):
     cfg, _ = _tiny(tmp_path)
     learn(cfg, tmp_path / "whole", progress=False, threads=2)
-    learn(cfg, tmp_path / "parts", progress=False, threads=1, iterations=2)
+    learn(cfg, tmp_path / "parts", progress=False, threads=1, iterations=3)  # stopped between evaluations
     with pytest.raises(guf.errors.GufError, match="--resume"):
         learn(cfg, tmp_path / "parts", progress=False, iterations=4)
     learn(cfg, tmp_path / "parts", progress=False, threads=2, iterations=4, resume=True)

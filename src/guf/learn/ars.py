@@ -389,10 +389,10 @@ def learn(cfg, out, resume: bool = False, progress: bool = True, threads: int | 
             row["wall_s"] = ars.wall_s
             for k in CURVE:
                 ars.curve[k].append(float(row[k]))
-            if ars.iteration % L.eval_every == 0 or ars.iteration == L.iterations:
+            if ars.iteration % L.eval_every == 0:  # on schedule only, so that a resumed run evaluates as one run
                 e = ars.evaluate()
                 ars.wall_s = time.perf_counter() - t_start
-                last_eval = e
+                last_eval = (ars.iteration, e)
                 vals = {"iteration": ars.iteration, "wall_s": ars.wall_s, **{k: e[k] for k in EVAL if k in e}}
                 for k in EVAL:
                     ars.evals[k].append(float(vals[k]))
@@ -408,8 +408,13 @@ def learn(cfg, out, resume: bool = False, progress: bool = True, threads: int | 
             pb.update(1)
     if status is None:
         status = "solved" if ars.solved_at is not None else f"not solved in {L.iterations} iterations"
-    if last_eval is None:
-        last_eval = ars.evaluate()
+    if last_eval is None or last_eval[0] != ars.iteration:
+        # the policy the run ends with, evaluated for the summary only (off the schedule: not in the curve, and
+        # not judged, so that a run stopped here and resumed goes on as one that never stopped)
+        last_eval = (ars.iteration, ars.evaluate())
+    last_eval = last_eval[1]
+    if status.startswith("not solved") and last_eval["solved_fraction"] >= 1.0:
+        status += " (the final policy, evaluated off the evaluation schedule, solves it)"
     pol = ars.current()
     atomic_write_json(Path(out) / POLICY, pol.to_dict())
     write_curve(ars, Path(out))
