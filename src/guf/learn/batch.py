@@ -162,8 +162,6 @@ class FlyBatch:
         longest = (1.0 / COMMAND_LIMITS["frequency"][0]) if self.step_fixed_ms is None else self.step_fixed_ms
         self.rows = int(math.ceil(longest * p.steps_per_beat * f_max)) + 2
         self.vision = self._vision() if cfg.uses_vision else None
-        # the sensor's resting state, taken before any frame (its initial_state() snapshots the EMDs as they are)
-        self._vision_start = self.vision.initial_state() if self.vision is not None else None
         self._layout()
         z = lambda *s: np.zeros((self.n, *s))  # noqa: E731
         self.Y, self.T, self.PH = z(13), z(), z()
@@ -263,7 +261,7 @@ class FlyBatch:
             self.PULSE[i, 0], self.PULSE[i, 1] = start, start + pc.duration_ms
             self.PULSE[i, 2 + {"roll": 0, "pitch": 1, "yaw": 2}[axis]] = amp
         if self.vision is not None:
-            self.vstate[i] = self._vision_start
+            self.vstate[i] = self.vision.initial_state()
             self.meas[i] = 0.0
             self._see(i)
         return self.observe(np.array([i]))[0]

@@ -138,6 +138,7 @@ class VisionSensor:
         self.emd_params = self.emd_params or EMDParams()
         self.renderer = Renderer.of(self.eye, self.scene, method=self.render_method)
         self.emd = EMDArray(self.eye.pairs, self.dt_ms, self.emd_params)
+        self._rest = self.emd.snapshot()  # the EMDs at rest, before any frame: every run's start
         self.dt = float(self.dt_ms)
         self.frame = np.empty(self.eye.n_receptors)
         self.clock = {"eye_s": 0.0, "emd_s": 0.0, "filters_s": 0.0}
@@ -149,8 +150,9 @@ class VisionSensor:
 
     def initial_state(self) -> VisionState:
         """The sensor's state at the start of a run: a frame due at once, the held measurement (0, 0, not
-        saturated) (mm/ms) and the EMD array's resting state."""
-        return VisionState(-math.inf, (0.0, 0.0, False), self.emd.snapshot())
+        saturated) (mm/ms) and the EMD array's resting state (taken when the sensor was made, so a run started
+        after another starts at rest too; restoring a snapshot copies it, so it stays unchanged)."""
+        return VisionState(-math.inf, (0.0, 0.0, False), self._rest)
 
     @staticmethod
     def level_rotation(y) -> np.ndarray:
