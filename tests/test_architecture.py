@@ -30,6 +30,7 @@ LAYER_OF = {
     "guf.plots": "base",
     "guf.progress": "base",
     "guf.labels": "base",
+    "guf.fields": "base",
     "guf._version": "base",
     "guf.plant": "plant",
     "guf.design": "design",

@@ -65,7 +65,7 @@ def test_learned_gain_is_the_policys_own_derivative():
     p = LinearPolicy.zero(b)
     p.W = rng.normal(size=p.W.shape)
     p.std = rng.uniform(0.5, 2.0, size=p.std.shape)
-    K = learned_gain(p, "hover")
+    K = learned_gain(p)
     b.reset(0, rng)
     base_obs = b.observe(np.array([0]))[0]
     a0 = p(base_obs)

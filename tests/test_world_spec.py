@@ -623,3 +623,27 @@ def test_a_config_is_still_checked_as_a_config(tmp_path):
 
 def test_world_errors_are_guf_errors():
     assert issubclass(WorldError, GufError) and issubclass(MeshError, WorldError) and issubclass(PoseError, GufError)
+
+
+def test_noise_sines_texture_is_the_sines_texture_of_its_noise():
+    """kind = "noise-sines" is a mean plus NoiseSines (its own fields): it renders exactly as a "sines" texture
+    whose ``noise`` holds the same parameters, and refuses an inverted band the same way."""
+    from guf.vision.eye import Eye
+    from guf.vision.world.render import WorldRenderer
+
+    noise = {"seed": 7, "contrast_rms": 0.25, "wavelength_min_mm": 6.0, "wavelength_max_mm": 40.0, "n_components": 32}
+
+    def world(tex):
+        return world_from_data({"world": {"name": "n", "free_space": {"min_mm": [-100, -100, 1],
+                                                                      "max_mm": [100, 100, 100]}},
+                                "objects": [{"kind": "ground", "name": "g", "texture": tex}]})
+
+    eye = Eye.icosphere()
+    pose = (np.array([3.0, -2.0, 30.0]), np.eye(3))
+    a = WorldRenderer(eye, world({"kind": "noise-sines", "mean_luminance": 0.4, **noise})).render(*pose)
+    b = WorldRenderer(eye, world({"kind": "sines", "mean_luminance": 0.4, "noise": noise})).render(*pose)
+    assert np.array_equal(a, b) and a.std() > 0.01
+    bad = {**noise, "wavelength_min_mm": 50.0}
+    for tex in ({"kind": "noise-sines", **bad}, {"kind": "sines", "noise": bad}):
+        with pytest.raises(WorldError, match="wavelength_min_mm must not exceed wavelength_max_mm"):
+            world(tex)

@@ -15,33 +15,17 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args, get_origin
+from typing import Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from guf.errors import GufError
+from guf.fields import Finite, Vec3, as_float, is_float, validate_as
 from guf.io import safe_name
 
 
 class ConfigError(GufError):
     """A config that does not validate: the message names every bad field."""
-
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vec3 = tuple[Finite, Finite, Finite]
-
-
-def _is_float(t) -> bool:
-    return t is float or (get_origin(t) is Annotated and get_args(t)[0] is float)
-
-
-def _float(v):
-    if isinstance(v, int) and not isinstance(v, bool):
-        try:
-            return float(v)
-        except OverflowError:  # an integer beyond any float: let the field's own check name it
-            return v
-    return v
 
 
 class _Section(BaseModel):
@@ -53,11 +37,11 @@ class _Section(BaseModel):
         # TOML writes 5000 for 5000.0: accept integers where a float is declared (strict mode refuses them)
         # and TOML arrays where a tuple is declared (floats in it likewise)
         ann = cls.model_fields[info.field_name].annotation
-        if _is_float(ann):
-            return _float(v)
+        if is_float(ann):
+            return as_float(v)
         if isinstance(v, (list, tuple)) and get_origin(ann) is tuple:
             items = get_args(ann)
-            return tuple(_float(x) if _is_float(items[0]) else x for x in v)
+            return tuple(as_float(x) if is_float(items[0]) else x for x in v)
         return v
 
 
@@ -192,7 +176,7 @@ def _deep_tuple(v):
     """TOML arrays (nested) as tuples, integers as floats (matrix and polynomial fields)."""
     if isinstance(v, (list, tuple)):
         return tuple(_deep_tuple(x) for x in v)
-    return _float(v)
+    return as_float(v)
 
 
 Matrix = tuple[tuple[Finite, ...], ...]
@@ -608,40 +592,14 @@ class ExperimentConfig(_Section):
 
 
 # ---------------------------------------------------------------------- loading
-def _where(loc) -> str:
-    return ".".join(str(p) for p in loc) or "(top level)"
-
-
-def validation_message(e: ValidationError) -> str:
-    """Every error of a pydantic ValidationError on one line: ``dotted.path: message (got value)``, joined by
-    "; " (an unknown key says so; a value longer than 80 characters is cut). Shared by guf.learn.config."""
-    lines = []
-    for err in e.errors():
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        msg = msg.removeprefix("Value error, ")
-        got = repr(err.get("input"))
-        got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
-        lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got {got})" if err["type"] != "extra_forbidden"
-                                                       and not isinstance(err.get("input"), dict) else ""))
-    return "; ".join(lines)
-
-
 def validate(data: dict, source: str = "config") -> ExperimentConfig:
     """An ExperimentConfig from plain data, or a ConfigError naming every bad field."""
     from guf.vision.scene import SceneError
 
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a config is a table of sections, got {type(data).__name__}")
     try:
-        return ExperimentConfig.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(f"{source}: {validation_message(e)}") from None
+        return validate_as(ExperimentConfig, data, source, "config", ConfigError)
     except SceneError as e:
         raise ConfigError(f"{source}: scene: {e}") from None
-    except RecursionError:
-        raise ConfigError(f"{source}: not a config: nested too deeply") from None
 
 
 def loads(text: str, source: str = "config") -> ExperimentConfig:

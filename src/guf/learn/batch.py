@@ -33,7 +33,8 @@ from numba import njit
 
 from guf.errors import GufError
 from guf.loop.plants import FullPlantParams, plant_piece
-from guf.plant.flyplant import METHODS, REC_SIZE, REC_Y, STATUS, plant_work
+from guf.loop.sensors import rate_integral
+from guf.plant.flyplant import METHODS, REC_SIZE, REC_Y, STATUS, euler_zyx, plant_work
 
 #: the actuation modes an action sets, per plant: (name in edge units, index in the 7-vector command, factor
 #: from edge to internal units)
@@ -53,20 +54,6 @@ class ActionError(GufError):
     """An action the environment cannot apply (wrong shape, not finite)."""
 
 
-@njit(cache=True)
-def rate_integrals(rec, done, y, h, out):
-    """The integral (rad) of each body rate over ``done`` plant steps of h (ms) into out (3,): the trapezoid over
-    the rates recorded at each step's start and the rates after the last step (guf.loop.sensors'
-    pitch_rate_integral on three axes)."""
-    for k in range(3):
-        s = 0.0
-        for i in range(done):
-            w0 = rec[i, _R_OMEGA + k]
-            w1 = rec[i + 1, _R_OMEGA + k] if i + 1 < done else y[10 + k]
-            s += 0.5 * (w0 + w1)
-        out[k] = s * h
-
-
 @njit(cache=True, nogil=True)
 def step_flies(fp, prm, Y, T, PH, CMD, DUR, PULSE, ACTIVE, RATES, STATUS_OUT, rows, first, stride):
     """Advance flies i = first, first + stride, ... that are active (ACTIVE[i]) by DUR[i] ms of the full plant
@@ -80,7 +67,6 @@ def step_flies(fp, prm, Y, T, PH, CMD, DUR, PULSE, ACTIVE, RATES, STATUS_OUT, ro
     f = FullPlantParams(prm, fp.wind, fp.steps_per_beat, fp.method, fp.longitudinal)
     work = plant_work(prm.r.shape[0])
     rec = np.empty((rows, REC_SIZE))
-    out = np.empty(3)
     for i in range(first, n, stride):
         if not ACTIVE[i]:
             continue
@@ -88,11 +74,10 @@ def step_flies(fp, prm, Y, T, PH, CMD, DUR, PULSE, ACTIVE, RATES, STATUS_OUT, ro
             prm.pulse[k] = PULSE[i, k]
         y = Y[i]
         t, ph, done, h, st = plant_piece(f, y, T[i], PH[i], CMD[i], DUR[i], rec, work)
-        rate_integrals(rec, done, y, h, out)
         T[i] = t
         PH[i] = ph
         for k in range(3):
-            RATES[i, k] = out[k]
+            RATES[i, k] = rate_integral(rec, done, _R_OMEGA + k, y[10 + k], h)
         STATUS_OUT[i] = st
 
 
@@ -105,17 +90,11 @@ def _quat_from_euler(roll, pitch, yaw) -> np.ndarray:
                      sy * cp * cr - cy * sp * sr], axis=-1)
 
 
-def _euler(q) -> np.ndarray:
-    """(n, 3) roll, pitch, yaw (rad) of quaternions (n, 4) (guf.plant.flyplant.euler_zyx)."""
-    from guf.plant.flyplant import euler_zyx
-
-    return euler_zyx(q)
-
-
 class FlyBatch:
     """N flies of one task (a :class:`guf.learn.config.TaskConfig`), stepped together.
 
-    ``threads``: the compiled call's threads (default: the config's ``learner.threads``, else numba's).
+    ``threads``: the threads that call the compiled step (default: the config's ``learner.threads``, else one per
+    core), never more than the flies.
     Attributes a caller reads: ``n``, ``action_low``/``action_high`` (edge units), ``action_names``,
     ``trim_action`` (the hover trim's modes), ``obs_names``/``obs_units``, ``obs_size``.
     """
@@ -150,12 +129,11 @@ class FlyBatch:
         self._cmd_index = np.array([m[1] for m in modes])
         self._cmd_factor = np.array([m[2] for m in modes])
         lim = [COMMAND_LIMITS[_LIMIT_KEY[m[0]]] for m in modes]
-        self.action_low = np.array([lo * m[2] ** -1 for (lo, *_), m in zip(lim, modes)])
-        self.action_high = np.array([hi * m[2] ** -1 for (_, hi, *_), m in zip(lim, modes)])
+        self.action_low = np.array([lo / m[2] for (lo, *_), m in zip(lim, modes)])
+        self.action_high = np.array([hi / m[2] for (_, hi, *_), m in zip(lim, modes)])
         self.trim_action = np.zeros(len(modes))
         self.trim_action[0] = trim.frequency * 1e3
         self.trim_action[1] = math.degrees(trim.mean_stroke)
-        self.action_mid = 0.5 * (self.action_low + self.action_high)
         self.action_half = 0.5 * (self.action_high - self.action_low)
         f_max = COMMAND_LIMITS["frequency"][1]
         self.step_fixed_ms = None if t.control == "wingbeat" else 1000.0 / t.control_rate_hz
@@ -370,7 +348,7 @@ class FlyBatch:
             for j, i in enumerate(idx):
                 sp[j] = self.set_point(i, self.T[i])
                 pe[j, 0] = Y[j, 0] - self.target_x(i, self.T[i])
-        eul = _euler(Y[:, 3:7])
+        eul = euler_zyx(Y[:, 3:7])
         ae = eul.copy()
         ae[:, 1] -= self.trim_pitch
         tilt = 2.0 * np.arccos(np.clip(np.abs(Y[:, 3:7] @ self._q_trim), 0.0, 1.0))

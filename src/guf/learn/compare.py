@@ -186,7 +186,7 @@ def augmented_plant(lin):
     return A, B
 
 
-def learned_gain(policy, kind: str) -> np.ndarray:
+def learned_gain(policy) -> np.ndarray:
     """K (2, 6): the learned policy's du (phi rad, f 1/ms) per deviation of the states AUG_STATES, from its
     observation entries (guf.learn.batch's state source and, in speed tasks, the speed error)."""
     unit = {"x_error": ("x", 1.0), "z_error": ("z", 1.0), "pitch_error": ("theta", 180.0 / math.pi),
@@ -315,7 +315,7 @@ def run(out: Path, work: Path | None = None, progress: bool = False, episodes: i
     for speed in (0.0, 0.1, 0.3):
         lin = linearisation_at(lm, speed)
         pol = runs["hover"] if speed == 0.0 else runs["speed"]
-        K = learned_gain(pol, "hover" if speed == 0.0 else "speed")
+        K = learned_gain(pol)
         empty = np.zeros((0, 0)), np.zeros((0, 6)), np.zeros((2, 0)), K
         data["margins"][f"{speed:g}_m_s"] = {
             "learned": {"policy": "hover" if speed == 0.0 else "speed", "sample_ms": 1.0 / f_trim,

@@ -18,12 +18,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from guf.experiments.config import ConfigError, EyeConfig, Finite, SceneConfig, Section, validation_message
+from guf.experiments.config import ConfigError, EyeConfig, Finite, SceneConfig, Section
+from guf.fields import validate_as
+from guf.loop.monitor import Envelope
 from guf.learn.registry import TASKS
 
-SOURCES = ("state", "halteres", "vision", "receptors", "emd")
+#: the observation sources that need the eye
+VISION_SOURCES = frozenset({"vision", "receptors", "emd"})
 
 
 class StartConfig(Section):
@@ -118,7 +121,8 @@ class TerminationConfig(Section):
     diverged), the attitude beyond ``max_attitude_deg`` from the trim, the position beyond
     ``max_position_error_mm`` from its target (hover and perturbation tasks), the body below the floor."""
 
-    max_attitude_deg: Finite = Field(90.0, gt=0.0, le=180.0, description="as guf.loop.monitor's envelope")
+    max_attitude_deg: Finite = Field(Envelope.max_attitude_deg, gt=0.0, le=180.0,
+                                     description="guf.loop.monitor's envelope, by default")
     max_position_error_mm: Finite = Field(20.0, gt=0.0, le=10000.0)
     max_speed_error_m_s: Finite = Field(0.5, gt=0.0, le=5.0, description="speed and corridor tasks")
 
@@ -217,7 +221,7 @@ class TaskConfig(Section):
     @model_validator(mode="after")
     def _consistent(self):
         t = self.task
-        vision = {"vision", "receptors", "emd"} & set(self.observation.sources)
+        vision = VISION_SOURCES & set(self.observation.sources)
         if t.kind == "corridor" and "vision" not in self.observation.sources:
             raise ValueError("task.kind = 'corridor' is flight by vision: observation.sources must include 'vision'")
         if vision and t.six_dof:
@@ -234,19 +238,12 @@ class TaskConfig(Section):
     @property
     def uses_vision(self) -> bool:
         """Whether an observation source needs the eye."""
-        return bool({"vision", "receptors", "emd"} & set(self.observation.sources))
+        return bool(VISION_SOURCES & set(self.observation.sources))
 
 
 def validate(data: dict, source: str = "task") -> TaskConfig:
     """A TaskConfig from plain data, or a ConfigError naming every bad field (one line)."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a task config is a table of sections, got {type(data).__name__}")
-    try:
-        return TaskConfig.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(f"{source}: {validation_message(e)}") from None
-    except RecursionError:
-        raise ConfigError(f"{source}: not a task config: nested too deeply") from None
+    return validate_as(TaskConfig, data, source, "task config", ConfigError)
 
 
 def loads(text: str, source: str = "task") -> TaskConfig:

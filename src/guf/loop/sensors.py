@@ -53,15 +53,22 @@ def haltere_initial(params: HaltereParams) -> HaltereState:
 
 
 @njit(cache=True)
-def pitch_rate_integral(rec, done, q_end, h):
-    """The integral (rad) of the pitch rate over ``done`` plant steps of h (ms): trapezoid over the recorded
-    rates at each step's start (rec[:, REC_Y + 11]) and ``q_end``, the rate after the last step."""
+def rate_integral(rec, done, col, w_end, h):
+    """The integral (rad) of a body rate over ``done`` plant steps of h (ms): trapezoid over the rates recorded
+    at each step's start (rec[:, col]) and ``w_end``, the rate after the last step."""
     s = 0.0
     for i in range(done):
-        q0 = rec[i, _REC_Q]
-        q1 = rec[i + 1, _REC_Q] if i + 1 < done else q_end
-        s += 0.5 * (q0 + q1)
+        w0 = rec[i, col]
+        w1 = rec[i + 1, col] if i + 1 < done else w_end
+        s += 0.5 * (w0 + w1)
     return s * h
+
+
+@njit(cache=True)
+def pitch_rate_integral(rec, done, q_end, h):
+    """The integral (rad) of the pitch rate over ``done`` plant steps of h (ms) (:func:`rate_integral` of
+    rec[:, REC_Y + 11], ``q_end`` the rate after the last step)."""
+    return rate_integral(rec, done, _REC_Q, q_end, h)
 
 
 @njit(cache=True)

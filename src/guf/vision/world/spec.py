@@ -66,6 +66,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
 from guf.errors import GufError
+from guf.fields import Finite, Vec3, as_float, is_float, validate_as, where
 from guf.vision import scene as _scene
 from guf.vision.scene import PoseError
 from guf.vision.world import layout as L
@@ -84,24 +85,9 @@ class MeshError(WorldError):
 
 
 # ---------------------------------------------------------------------- field types
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
-Vec3 = tuple[Finite, Finite, Finite]
 Luminance = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Contrast = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
-
-
-def _is_float(t) -> bool:
-    return t is float or (get_origin(t) is Annotated and get_args(t)[0] is float)
-
-
-def _float(v):
-    if isinstance(v, int) and not isinstance(v, bool):
-        try:
-            return float(v)
-        except OverflowError:
-            return v
-    return v
 
 
 def _is_union(ann) -> bool:
@@ -110,7 +96,7 @@ def _is_union(ann) -> bool:
 
 def _has_float(ann) -> bool:
     """True if the annotation is a float or a union holding one."""
-    return _is_float(ann) or (_is_union(ann) and any(_is_float(a) for a in get_args(ann)))
+    return is_float(ann) or (_is_union(ann) and any(is_float(a) for a in get_args(ann)))
 
 
 def _tuple_items(ann):
@@ -138,11 +124,11 @@ class _Section(BaseModel):
         if isinstance(v, bool):
             return v
         if isinstance(v, int) and _has_float(ann):
-            return _float(v)
+            return as_float(v)
         if isinstance(v, (list, tuple)):
             items = _tuple_items(ann)
             if items is not None:
-                return tuple(_float(x) if _is_float(items) else x for x in v)
+                return tuple(as_float(x) if is_float(items) else x for x in v)
         return v
 
 
@@ -235,28 +221,16 @@ class SinesTexture(_Section):
         return _scene.Texture(self.mean_luminance, gr, noise, self.square_harmonics)
 
 
-class NoiseSinesTexture(_Section):
-    """Seeded band-limited noise as a sum of sinusoids (guf.vision.scene.Noise; M_SINES)."""
+class NoiseSinesTexture(NoiseSines):
+    """Seeded band-limited noise as a sum of sinusoids (guf.vision.scene.Noise; M_SINES): :class:`NoiseSines`'s
+    parameters about a mean luminance."""
 
     kind: Literal["noise-sines"]
     mean_luminance: Luminance = Field(0.5, description="the mean luminance (relative)")
-    seed: int = Field(..., ge=0, description="the random draw's seed")
-    contrast_rms: Contrast = Field(0.3, description="RMS of (L - mean) / mean")
-    wavelength_min_mm: Finite = Field(5.0, gt=0.0, description="shortest wavelength (mm)")
-    wavelength_max_mm: Finite = Field(50.0, gt=0.0, description="longest wavelength (mm)")
-    n_components: int = Field(64, ge=1, le=_scene.MAX_NOISE_COMPONENTS, description="sinusoids")
-
-    @model_validator(mode="after")
-    def _band(self):
-        if self.wavelength_min_mm > self.wavelength_max_mm:
-            raise ValueError("wavelength_min_mm must not exceed wavelength_max_mm")
-        return self
 
     def scene_texture(self) -> _scene.Texture:
         """The guf.vision.scene.Texture of these parameters."""
-        return _scene.Texture(self.mean_luminance, (), _scene.Noise(self.seed, self.contrast_rms,
-                                                                    self.wavelength_min_mm,
-                                                                    self.wavelength_max_mm, self.n_components))
+        return _scene.Texture(self.mean_luminance, (), self.scene_noise())
 
 
 class CheckerTexture(_Section):
@@ -759,10 +733,6 @@ def texture_refs(ob) -> list[tuple[str, Any]]:
 
 
 # ---------------------------------------------------------------------- loading
-def _where(loc) -> str:
-    return ".".join(str(p) for p in loc) or "(top level)"
-
-
 def _format_errors(e: ValidationError) -> str:
     lines = []
     for err in e.errors():
@@ -772,14 +742,14 @@ def _format_errors(e: ValidationError) -> str:
             msg = "unknown key"
         msg = msg.removeprefix("Value error, ")
         if err["type"] in ("texture_kind", "background_kind", "object_kind") and isinstance(inp, dict):
-            lines.append(f"{_where(err['loc'])}: {msg}" + (f" (got kind = {inp['kind']!r})" if "kind" in inp
+            lines.append(f"{where(err['loc'])}: {msg}" + (f" (got kind = {inp['kind']!r})" if "kind" in inp
                                                           else " (no kind given)"))
             continue
         got = repr(inp) if not isinstance(inp, np.ndarray) else f"an array of shape {inp.shape}"
         got = got if len(got) <= 80 else got[:60] + f"... ({len(got)} characters)"
         show = err["type"] != "extra_forbidden" and not isinstance(inp, dict) and not isinstance(inp, BaseModel)
-        where = f"{_where(err['loc'])}: " if err["loc"] else ""  # the top level's checks name their fields
-        lines.append(f"{where}{msg}" + (f" (got {got})" if show else ""))
+        at = f"{where(err['loc'])}: " if err["loc"] else ""  # the top level's checks name their fields
+        lines.append(f"{at}{msg}" + (f" (got {got})" if show else ""))
     return "; ".join(lines)
 
 
@@ -791,14 +761,7 @@ def is_world_data(data) -> bool:
 def world_from_data(data: dict, source: str = "world", base_dir=".") -> "World":
     """A :class:`World` from plain data (a TOML file's tables; from Python, arrays allowed where the fields say
     so), file paths relative to ``base_dir``. WorldError naming ``source`` and the field when it is not one."""
-    if not isinstance(data, dict):
-        raise WorldError(f"{source}: a world is a table of sections, got {type(data).__name__}")
-    try:
-        spec = WorldSpec.model_validate(data)
-    except ValidationError as e:
-        raise WorldError(f"{source}: {_format_errors(e)}") from None
-    except RecursionError:
-        raise WorldError(f"{source}: not a world: nested too deeply") from None
+    spec = validate_as(WorldSpec, data, source, "world", WorldError, _format_errors)
     return World(spec, source=source, base_dir=base_dir)
 
 
