@@ -83,13 +83,12 @@ def test_rays_meet_each_primitive_where_geometry_says():
     assert t == pytest.approx(10.0, rel=1e-12)
 
 
-def test_the_kinds_are_sorted_and_flagged_for_the_kernels():
+def test_the_kinds_are_sorted_for_the_kernels():
     w = world_from_scene(corridor(**VISION_CORRIDOR))
     ren = wr.WorldRenderer(EYE, w)
     assert list(ren.kstart) == [0, 3, 3, 3, 3, 3, 3]
-    assert ren.fns[0] is wr.cast_analytic and ren.fns[1] is wr.frame_planar and ren.fns[2] is wr.material_sines
     ren = wr.WorldRenderer(EYE, world_from_scene(arena()))
-    assert ren.fns[1] is wr.surface_frame and ren.obj_kind.tolist() == sorted(ren.obj_kind.tolist())
+    assert ren.obj_kind.tolist() == sorted(ren.obj_kind.tolist())
     assert {K_PLANE, K_CYLINDER} <= set(ren.obj_kind.tolist()) and K_SPHERE not in ren.obj_kind
 
 

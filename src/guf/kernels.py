@@ -11,5 +11,34 @@ option only when it is compiled for that caller, and one compiled first for a Py
 numba's cache) would be shared with its reference counts. The arithmetic is the same either way.
 """
 
+from numba.core import cgutils, types
+from numba.extending import intrinsic
+
 #: the options: ``@njit(**KERNEL)``
 KERNEL = {"cache": True, "_nrt": False}
+
+
+
+def _stack_buffer(dtype):
+    """An intrinsic ``f(N)``: a pointer to N (a compile-time constant) values of dtype on the calling kernel's
+    stack frame (an alloca in its entry block)."""
+
+    @intrinsic
+    def buffer(typingctx, n):
+        if not isinstance(n, types.IntegerLiteral):
+            return None
+        size = n.literal_value
+
+        def codegen(context, builder, signature, args):
+            return cgutils.alloca_once(builder, context.get_value_type(dtype), size=size)
+
+        return types.CPointer(dtype)(n), codegen
+
+    return buffer
+
+
+#: ``b = stack_f64(N)``: a kernel's scratch space of N float64 (N a constant: a module global) on its stack frame,
+#: read and written as ``b[i]`` (a kernel cannot allocate an array, and numba's ``carray`` view of a pointer
+#: needs its runtime too); ``stack_i64`` the same of int64
+stack_f64 = _stack_buffer(types.float64)
+stack_i64 = _stack_buffer(types.int64)

@@ -46,9 +46,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, njit
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+from numba import njit
+
+from guf.kernels import KERNEL, stack_f64, stack_i64
 
 #: bins per axis of the surface-area heuristic
 N_BINS = 16
@@ -257,29 +257,7 @@ def _build_kernel(lo, hi, leaf_size):
 # --------------------------------------------------------------------------
 # traversal
 # --------------------------------------------------------------------------
-@intrinsic
-def _stack_i64(typingctx):
-    """A pointer to STACK_SIZE int64 on the calling function's stack frame (an alloca in its entry block)."""
-    sig = types.CPointer(types.int64)()
-
-    def codegen(context, builder, signature, args):
-        return cgutils.alloca_once(builder, context.get_value_type(types.int64), size=STACK_SIZE)
-
-    return sig, codegen
-
-
-@intrinsic
-def _stack_f64(typingctx):
-    """A pointer to STACK_SIZE float64 on the calling function's stack frame (an alloca in its entry block)."""
-    sig = types.CPointer(types.float64)()
-
-    def codegen(context, builder, signature, args):
-        return cgutils.alloca_once(builder, context.get_value_type(types.float64), size=STACK_SIZE)
-
-    return sig, codegen
-
-
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _box_entry(bvh_box, n, ox, oy, oz, ix, iy, iz, nx, ny, nz, tfar):
     """Entry distance (mm) of the ray into box n, inf if it misses it or enters beyond tfar. ix, iy, iz: the
     inverse direction (+-inf for a zero component); nx, ny, nz: the column (0 lo, 3 hi) of the near face per
@@ -309,7 +287,7 @@ def _box_entry(bvh_box, n, ox, oy, oz, ix, iy, iz, nx, ny, nz, tfar):
     return np.inf
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def mesh_hit(ox, oy, oz, dx, dy, dz, tmax, node_start, tri_start, bvh_box, bvh_meta, tri_v):
     """The nearest hit with 0 < t < tmax of the ray o + t d on one mesh.
 
@@ -349,8 +327,8 @@ def mesh_hit(ox, oy, oz, dx, dy, dz, tmax, node_start, tri_start, bvh_box, bvh_m
     hit = -1
     hb1 = 0.0
     hb2 = 0.0
-    stack_n = carray(_stack_i64(), STACK_SIZE)
-    stack_t = carray(_stack_f64(), STACK_SIZE)
+    stack_n = stack_i64(STACK_SIZE)
+    stack_t = stack_f64(STACK_SIZE)
     sp = 0
     n = node_start
     if _box_entry(bvh_box, n, ox, oy, oz, ix, iy, iz, nx, ny, nz, best) == np.inf:

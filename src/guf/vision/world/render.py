@@ -15,11 +15,12 @@ of aliasing). Three tiers, chosen per receptor and per frame by what its rays se
   sunflower of N_DENSE rays, footprint DENSE_FOOTPRINT sigma.
 
 Surfaces and materials are those of guf.vision.world.layout; textures are pre-filtered by :func:`shade_hit`
-through the world's material variant: sinusoids analytically (``exp(-k^T S k / 2)``), checkers and square waves
-by their filtered closed forms, images by their Gaussian pyramid (guf.vision.world.textures), the sky gradient
-at the ray and a panorama by its pyramid. The kernels take the world's variants of the cast, the surface frame,
-the materials and the panorama as first-class functions (``WorldRenderer.fns``), so a world's kernel carries
-no code for what it does not have.
+by material: sinusoids analytically (``exp(-k^T S k / 2)``), checkers and square waves by their filtered closed
+forms, images by their Gaussian pyramid (guf.vision.world.textures), the sky gradient at the ray and a panorama by
+its pyramid. The kernels are compiled without numba's reference counts (guf.kernels: they were ~100 ns a ray) and
+call the cast, the surface frame and the materials directly (one kernel for every world: a world's unused
+branches cost nothing measurable once nothing is counted, and passing the functions as first-class arguments
+cost ~25 ns a ray).
 
 :meth:`WorldRenderer.reference` is the converged reference (``n`` rays per receptor from a Gaussian sunflower,
 footprints of ``2 / sqrt(n)`` sigma), used by ``guf eye check`` (guf.vision.world.check) and the tests.
@@ -31,6 +32,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from guf.kernels import KERNEL
 
 from guf.vision.world.layout import (BG_PANORAMA, BG_SKY, K_CYLINDER, K_DISC, K_MESH, K_PLANE, K_RECT, K_SPHERE,
                                      M_CHECKER, M_IMAGE, M_SINES, M_SQUARE)
@@ -85,7 +88,7 @@ def offset_table(offsets_sigma: np.ndarray, sigma: float) -> np.ndarray:
     return np.ascontiguousarray(np.c_[np.cos(r), x * sr, y * sr])
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
     """The nearest hit nearer than best_t on the meshes m0 .. m1 - 1: (t, object, triangle, b1, b2); object -1
     when none is nearer."""
@@ -106,11 +109,10 @@ def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motio
     return best_t, best_o, best_tri, bb1, bb2
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
     """The first analytic surface (planes, rectangles, discs, cylinders, spheres) along the ray o + t d (d unit,
-    world mm): (t, object, -1, 0, 0); object -1 (and t = inf) when the ray meets none. The cast of a world without
-    meshes (its kernel has no mesh code: a mesh call alone, never taken, costs a ray ~20 ns) and the first part of
+    world mm): (t, object, -1, 0, 0); object -1 (and t = inf) when the ray meets none. The first part of
     :func:`cast_all`.
 
     Objects are sorted by kind, kind k's rows kstart[k] .. kstart[k + 1] - 1; geom is their geometry at the
@@ -196,7 +198,7 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
     return best_t, best_o, -1, 0.0, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
     """The first surface along the ray o + t d (d unit, world mm): (t, object, triangle, b1, b2); object -1 (and
     t = inf) when the ray meets nothing; triangle and the barycentric b1, b2 for meshes (-1, 0, 0 otherwise).
@@ -218,10 +220,9 @@ def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tr
     return best_t, best_o, best_tri, bb1, bb2
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def frame_planar(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv):
-    """:func:`surface_frame` of planes, rectangles and discs (a world of only those compiles its kernels with this
-    alone). At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
+    """:func:`surface_frame` of planes, rectangles and discs. At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
     motion), the unit normal n and the gradients of u and v along the surface (gu, gv: world vectors in the
     tangent plane, so that du = gu . dp for a displacement dp on the surface). obj_geom: the geometry at the
     frame's time (meshes: at time 0, moved by obj_motion * time)."""
@@ -236,7 +237,7 @@ def frame_planar(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motio
                 obj_geom[o, 9], obj_geom[o, 10], obj_geom[o, 11])
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def surface_frame(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv):
     """At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
     motion), the unit normal n and the gradients of u and v along the surface (gu, gv: world vectors in the
@@ -313,13 +314,7 @@ def surface_frame(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_moti
 
 
 
-@njit(cache=True, inline="always")
-def panorama_none(img, dx, dy, dz, yaw, s, img_first, img_level, img_data):
-    """The panorama lookup of a world without a panorama (never called there; 0)."""
-    return 0.0
-
-
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def panorama_real(img, dx, dy, dz, yaw, s, img_first, img_level, img_data):
     """The panorama lookup (guf.vision.world.textures.panorama_sample), the footprint at least IMAGE_PIXEL_BLUR
     of the panorama's pixels (its definition, as for image textures)."""
@@ -328,24 +323,23 @@ def panorama_real(img, dx, dy, dz, yaw, s, img_first, img_level, img_data):
                            img_level, img_data)
 
 
-@njit(cache=True, inline="always")
-def background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data):
+@njit(inline="always", **KERNEL)
+def background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data):
     """The luminance of a ray that meets nothing, along d (unit, world), footprint s (rad)."""
     if bg_kind == BG_SKY:
         if dz >= 0.0:
             return bg_par[0] + (bg_par[1] - bg_par[0]) * min(1.0, dz) ** bg_par[3]
         return bg_par[2]
     if bg_kind == BG_PANORAMA:
-        return bg_par[3] + bg_par[2] * panofn(int(bg_par[0]), dx, dy, dz, bg_par[1], s, img_first,
+        return bg_par[3] + bg_par[2] * panorama_real(int(bg_par[0]), dx, dy, dz, bg_par[1], s, img_first,
                                                        img_level, img_data)
     return bg_par[0]
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
         img_data):
-    """(L, A) of material m (uniform or sinusoids: the kernels of a world with no other textures) seen
-    with the footprint covariance (suu, suv, svv) (mm^2) in texture coordinates at (u, v); see :func:`material_all`."""
+    """(L, A) of material m if uniform or sinusoids, seen with the footprint covariance (suu, suv, svv) (mm^2) in texture coordinates at (u, v); see :func:`material_all`."""
     if mk == M_SINES:
         L = mean
         A = 0.0
@@ -361,11 +355,10 @@ def material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_st
     return mean, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
         img_data):
-    """(L, A) of material m, every kind but images (the kernels of a world without image textures); see
-    :func:`material_all`."""
+    """(L, A) of material m, every kind but images; see :func:`material_all`."""
     if mk != M_CHECKER and mk != M_SQUARE:
         return material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first,
                               img_level, img_data)
@@ -387,7 +380,7 @@ def material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_co
     return mean, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def material_all(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
         img_data):
     """(L, A): the luminance of material m at texture coordinates (u, v) (mm) pre-filtered by the footprint
@@ -412,8 +405,8 @@ def material_all(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_star
     return mat_par[m, 4] + mat_par[m, 3] * val, A
 
 
-@njit(cache=True, inline="always")
-def shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kind, obj_geom, obj_mat,
+@njit(inline="always", **KERNEL)
+def shade_hit(o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kind, obj_geom, obj_mat,
               obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v,
               tri_uv):
     """(L, A): the luminance of object o hit at ray parameter t along d from the eye at (ox, oy, oz), pre-filtered
@@ -426,7 +419,7 @@ def shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, wide
     if mk == 0:  # a uniform surface: no frame, no footprint
         return mean, 0.0
     hx, hy, hz = ox + t * dx, oy + t * dy, oz + t * dz
-    u, v, nx, ny, nz, gux, guy, guz, gvx, gvy, gvz = framefn(o, tri, b1, b2, hx, hy, hz, time, obj_kind,
+    u, v, nx, ny, nz, gux, guy, guz, gvx, gvy, gvz = surface_frame(o, tri, b1, b2, hx, hy, hz, time, obj_kind,
                                                              obj_geom, obj_motion, tri_v, tri_uv)
     u -= obj_motion[o, 3] * time
     v -= obj_motion[o, 4] * time
@@ -459,7 +452,7 @@ def shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, wide
     suu = ua * ua + ub * ub
     suv = ua * va + ub * vb
     svv = va * va + vb * vb
-    return matfn(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
+    return material_all(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
                  img_data)
 
 
@@ -495,7 +488,7 @@ def bounding_spheres(obj_kind, obj_geom, obj_int, tri_v) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geom):
     """The first small object near the receptor axis a (its silhouette within NEAR_SIGMAS sigma), or -1.
     small: the finite objects whose bounding sphere (spheres, at the frame's time) does not hold the eye."""
@@ -538,16 +531,15 @@ def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geo
     return -1
 
 
-@njit(cache=True)
-def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
+@njit(**KERNEL)
+def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
                  chirp_tab, dense_tab, small, spheres, amp_tol, tratio_max, kstart, obj_kind, obj_geom, obj_int,
                  obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
                  img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
     tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP or TIER_DENSE).
 
-    castfn, framefn, matfn, panofn: the world's variants of the ray cast, the surface frame, the materials and the
-    panorama lookup (WorldRenderer.fns); axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
+    axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
     frame; sigma (rad); grid_tab (G, 3), grid_w (G,): the one-surface rule (exponential-map table, weights);
     probe_tab (P, 3): the probes; chirp_tab (C, 3), dense_tab (D, 3): the chirp and dense rules (equal weights);
     small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); amp_tol:
@@ -581,7 +573,7 @@ def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, s
             dx = grid_tab[k, 0] * a0 + grid_tab[k, 1] * f0 + grid_tab[k, 2] * g0
             dy = grid_tab[k, 0] * a1 + grid_tab[k, 1] * f1 + grid_tab[k, 2] * g1
             dz = grid_tab[k, 0] * a2 + grid_tab[k, 1] * f2 + grid_tab[k, 2] * g2
-            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
                                      tri_v, bvh_box, bvh_meta)
             if o < 0 and bg_kind == BG_SKY and dz < 0.0:
                 o = -2  # the sky's horizon is an edge: below it the background is another surface
@@ -591,9 +583,9 @@ def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, s
                 simple = False
                 break
             if o < 0:
-                acc += grid_w[k] * background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+                acc += grid_w[k] * background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
                 continue
-            L, A = shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen, time, obj_kind,
+            L, A = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen, time, obj_kind,
                              obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
                              img_first, img_level, img_data, tri_v, tri_uv)
             acc += grid_w[k] * L
@@ -609,7 +601,7 @@ def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, s
                 dx = probe_tab[k, 0] * a0 + probe_tab[k, 1] * f0 + probe_tab[k, 2] * g0
                 dy = probe_tab[k, 0] * a1 + probe_tab[k, 1] * f1 + probe_tab[k, 2] * g1
                 dz = probe_tab[k, 0] * a2 + probe_tab[k, 1] * f2 + probe_tab[k, 2] * g2
-                t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
                                          obj_motion, tri_v, bvh_box, bvh_meta)
                 if o < 0 and bg_kind == BG_SKY and dz < 0.0:
                     o = -2
@@ -631,12 +623,12 @@ def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, s
             dx = rule[k, 0] * a0 + rule[k, 1] * f0 + rule[k, 2] * g0
             dy = rule[k, 0] * a1 + rule[k, 1] * f1 + rule[k, 2] * g1
             dz = rule[k, 0] * a2 + rule[k, 1] * f2 + rule[k, 2] * g2
-            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
                                       tri_v, bvh_box, bvh_meta)
             if o < 0:
-                acc += background(panofn, dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
+                acc += background(dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                acc += shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 1.0, time,
+                acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 1.0, time,
                                  obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                  comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
         out[i] = acc / rule.shape[0]
@@ -644,8 +636,8 @@ def render_frame(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, s
     return out
 
 
-@njit(cache=True)
-def render_dense(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_geom,
+@njit(**KERNEL)
+def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_geom,
                  obj_int, obj_mat, obj_motion,
                  mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv,
                  bvh_box, bvh_meta, bg_kind, bg_par, out):
@@ -666,12 +658,12 @@ def render_dense(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, t
             dx = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
             dy = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
             dz = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
-            t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
                                       bvh_box, bvh_meta)
             if o < 0:
-                acc += w[k] * background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+                acc += w[k] * background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                acc += w[k] * shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+                acc += w[k] * shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
                                         obj_kind,
                                        obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
                                        img_first, img_level, img_data, tri_v, tri_uv)[0]
@@ -679,19 +671,19 @@ def render_dense(castfn, framefn, matfn, panofn, p, R, time, axes, tan1, tan2, t
     return out
 
 
-@njit(cache=True)
-def trace_rays(castfn, framefn, matfn, panofn, p, dirs, s, time, kstart, obj_kind, obj_geom, obj_int, obj_mat,
+@njit(**KERNEL)
+def trace_rays(p, dirs, s, time, kstart, obj_kind, obj_geom, obj_int, obj_mat,
                obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v,
                tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out):
     """The luminance along each ray dirs (m, 3) (unit, world) from p (3,) mm, footprint s (rad): out (m,)."""
     for k in range(dirs.shape[0]):
         dx, dy, dz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
-        t, o, tri, b1, b2 = castfn(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
                                    bvh_box, bvh_meta)
         if o < 0:
-            out[k] = background(panofn, dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+            out[k] = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
         else:
-            out[k] = shade_hit(framefn, matfn, o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+            out[k] = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
                                obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
     return out
@@ -749,14 +741,6 @@ class WorldRenderer:
         self.spheres0 = bounding_spheres(self.obj_kind, self.geom0, self.obj_int, A.tri_v)
         self.finite = np.isfinite(self.spheres0[:, 3])
         self.tiers = np.zeros(eye.n_receptors, np.int64)
-        # the kernels' variant: mesh code, image and panorama lookups only where the world has them
-        used = set(A.mat_kind[self.obj_mat].tolist())
-        planar = self.kstart[K_DISC + 1] == self.kstart[-1]
-        self.fns = (cast_all if self.kstart[K_MESH + 1] > self.kstart[K_MESH] else cast_analytic,
-                    frame_planar if planar else surface_frame,
-                    material_sines if used <= {0, M_SINES} else (material_all if M_IMAGE in used
-                                                                 else material_procedural),
-                    panorama_real if A.bg_kind == BG_PANORAMA else panorama_none)
         self._rest = (A.mat_kind, A.mat_mean, A.mat_par, A.mat_comp_start, A.comp, A.img_first, A.img_level,
                       A.img_data, A.tri_v, A.tri_uv, A.bvh_box, A.bvh_meta, A.bg_kind, A.bg_par)
 
@@ -785,7 +769,7 @@ class WorldRenderer:
         out = np.empty(self.eye.n_receptors) if out is None else out
         g, sp = self._at(float(time_ms))
         small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
-        return render_frame(*self.fns, p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
+        return render_frame(p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
                             self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, small, sp, self.amp_tol,
                             TRATIO_MAX, self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
                             *self._rest, out, self.tiers)
@@ -795,7 +779,7 @@ class WorldRenderer:
         footprint of s_rad (a camera image's pixel: guf eye render)."""
         d = np.ascontiguousarray(np.asarray(dirs_W, float).reshape(-1, 3))
         out = np.empty(d.shape[0])
-        return trace_rays(*self.fns, np.ascontiguousarray(p_W_mm, dtype=float), d, float(s_rad), float(time_ms),
+        return trace_rays(np.ascontiguousarray(p_W_mm, dtype=float), d, float(s_rad), float(time_ms),
                           *self.kernel_args(float(time_ms)), out)
 
     def reference(self, p_W_mm, R_WE, n_rays: int = 4096, time_ms: float = 0.0) -> np.ndarray:
@@ -805,7 +789,7 @@ class WorldRenderer:
         xy, w = sunflower(n_rays, math.sqrt(1.0 - f * f))
         tab = offset_table(xy, self.sigma)
         out = np.empty(self.eye.n_receptors)
-        return render_dense(*self.fns, np.ascontiguousarray(p_W_mm, dtype=float),
+        return render_dense(np.ascontiguousarray(p_W_mm, dtype=float),
                             np.ascontiguousarray(R_WE, dtype=float),
                             float(time_ms), self.axes, self.tan1, self.tan2, tab, np.ascontiguousarray(w),
                             f * self.sigma, *self.kernel_args(float(time_ms)), out)

@@ -77,6 +77,7 @@ import numpy as np
 from numba import njit
 
 from guf.errors import GufError
+from guf.kernels import KERNEL, stack_f64
 from guf.vision.render.special import fsincos, norm_cdf, norm_cdf_np
 
 #: level k's blur: a Gaussian of standard deviation PYRAMID_SIGMA * 2^k level-0 texels (k >= 1)
@@ -352,7 +353,7 @@ def noise_image(seed: int, size_px: int = 512, exponent: float = 1.0, contrast_r
 # --------------------------------------------------------------------------
 # image lookup (compiled)
 # --------------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _exp(x):
     """exp(x) of a real x: 2^n (a table) times a degree-9 polynomial, |relative error| < 1e-11 (0 below -745,
     inf above 709)."""
@@ -368,7 +369,7 @@ def _exp(x):
     return p * _POW2[int(n) + 1075]
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _exp_weight(x):
     """exp(x) for x <= 0 (a weight): a table of exp(-k / 16) times a degree-4 polynomial, |relative error| <
     3e-10 down to -64, 0 below."""
@@ -379,7 +380,7 @@ def _exp_weight(x):
     return _EXP16[k] * (1.0 + f * (1.0 + f * (0.5 + f * (_I6 + f * _I24))))
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _run_sum(data, p, si, m, g, r, eA, e2A, e4A):
     """(sum w_k data[p + k si], sum w_k, w_m, r_m) over k < m for the Gaussian run w_0 = g, w_{k+1} = w_k r_k,
     r_{k+1} = r_k eA (e2A = eA^2, e4A = eA^4): two interleaved chains (even and odd k) for speed."""
@@ -410,7 +411,7 @@ def _run_sum(data, p, si, m, g, r, eA, e2A, e4A):
     return sv0 + sv1, s0 + s1, g0, r
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _ewa_rows(data, off, no, ni, so, si, Oc, Ic, qoo, qio, qii, v0):
     """Sum of a level's texels (at data[off:], no outer by ni inner, strides so, si) weighted by the Gaussian
     of covariance [[qii, qio], [qio, qoo]] (inner, outer; texels^2) centred at (Ic, Oc) (texel index
@@ -519,7 +520,7 @@ def _ewa_rows(data, off, no, ni, so, si, Oc, Ic, qoo, qio, qii, v0):
     return swv / sw if sw > 0.0 else math.nan
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always", **KERNEL)
 def _level_for(lam2, r0, nlev, H0, W0, img_level):
     """(L, s2): the coarsest level L whose blur s2 (level-0 texels^2; 0 for level 0) leaves a residual of at
     least EWA_MIN_RESIDUAL of its texels^2 under lam2 (level-0 texels^2); level 0 if none."""
@@ -542,7 +543,7 @@ def _level_for(lam2, r0, nlev, H0, W0, img_level):
     return L, s2L
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def image_sample(img_id, x, y, sxx, sxy, syy, img_first, img_level, img_data):
     """Image ``img_id`` (periodic; x along the width, y along the height, level-0 texels, pixel centres at
     integer + 0.5) convolved with the Gaussian of covariance [[sxx, sxy], [sxy, syy]] (level-0 texels^2,
@@ -629,7 +630,7 @@ def image_sample_reference(image: np.ndarray, x, y, sxx, sxy, syy) -> np.ndarray
 # --------------------------------------------------------------------------
 # square waves and checks (compiled)
 # --------------------------------------------------------------------------
-@njit(cache=True)
+@njit(**KERNEL)
 def square_wave_filtered(x, s):
     """The +-1 square wave of period 1 (sq(x) = +1 for frac(x) < 1/2, -1 otherwise) convolved with a Gaussian
     of std s (periods, >= 0) at x (periods): float in [-1, 1], exact to ~1e-12.
@@ -707,7 +708,7 @@ def square_wave_filtered_np(x, s) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def checker_filtered(u, v, size_u, size_v, phase_u, phase_v, suu, svv):
     """The separable Gaussian blur of the +-1 checkerboard sq(u / size_u + phase_u) sq(v / size_v + phase_v)
     (u, v, sizes mm; phases periods; suu, svv the footprint's variances along u and v, mm^2):
@@ -732,7 +733,7 @@ def checker_filtered_np(u, v, size_u, size_v, phase_u, phase_v, suu, svv) -> np.
 # --------------------------------------------------------------------------
 # panoramas (compiled)
 # --------------------------------------------------------------------------
-@njit(cache=True)
+@njit(**KERNEL)
 def panorama_sample(img_id, dx, dy, dz, yaw_offset, sigma_rad, img_first, img_level, img_data):
     """Equirectangular image ``img_id`` (x: azimuth atan2(dy, dx) - yaw_offset over [-pi, pi) across the
     width; y: elevation from +pi/2 at row 0 to -pi/2 at the last row) seen along the direction (dx, dy, dz)
@@ -861,9 +862,11 @@ def panorama_sample_reference(image: np.ndarray, d, yaw_offset: float, sigma_rad
 
 #: Gauss-Legendre nodes and weights on [-1, 1] per half-period piece of _checker_conditional's integral
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+#: room for _checker_conditional's breakpoints (at most 72 + 78 + 7 + 1)
+_N_BREAKS = 160
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _checker_conditional(x, y, sx, sy, rho):
     """The checkerboard at (x, y) (periods) blurred by the Gaussian of stds sx >= sy and correlation rho:
     E[sq(X) sq(Y)] = E_X[sq(X) E[sq(Y) | X]], Y | X normal with mean y + rho sy (X - x) / sx and std
@@ -875,7 +878,7 @@ def _checker_conditional(x, y, sx, sy, rho):
     hi = x + 6.0 * sx
     g = rho * sy / sx  # dY_mean / dX
     nb = 0
-    brk = np.empty(160)
+    brk = stack_f64(_N_BREAKS)  # on the stack: a kernel allocates nothing (guf.kernels)
     brk[nb] = lo
     nb += 1
     k = math.floor(2.0 * lo) + 1
@@ -897,7 +900,15 @@ def _checker_conditional(x, y, sx, sy, rho):
         nb += 1
     brk[nb] = hi
     nb += 1
-    pts = np.sort(brk[:nb])
+    # sorted in place (insertion: a few dozen breakpoints, most already in order)
+    for p in range(1, nb):
+        v = brk[p]
+        j = p - 1
+        while j >= 0 and brk[j] > v:
+            brk[j + 1] = brk[j]
+            j -= 1
+        brk[j + 1] = v
+    pts = brk
     tot = 0.0
     for p in range(nb - 1):
         a = pts[p]
@@ -922,7 +933,7 @@ def _checker_conditional(x, y, sx, sy, rho):
 CHECKER_SWITCH = 0.12
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def checker_filtered_cov(x, y, a, b, c):
     """The +-1 checkerboard sq(x) sq(y) (periods; sq of :func:`square_wave_filtered`) convolved with the Gaussian
     of covariance [[a, b], [b, c]] (periods^2) at (x, y), exact to ~1e-5 of the amplitude: far from every edge
@@ -963,7 +974,7 @@ def checker_filtered_cov(x, y, a, b, c):
 _FOURIER_CUT = 13.0
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _checker_fourier(x, y, a, b, c):
     """The checkerboard's Fourier series sum over odd m, n > 0 of (16 / (pi^2 m n)) sin(2 pi m x) sin(2 pi n y),
     each term blurred by the Gaussian of covariance [[a, b], [b, c]] (periods^2): the terms (m, -+n) whose
