@@ -230,3 +230,40 @@ def test_camera_rays_and_receptors_see_the_same_world():
     t = -p[2] / d[:, 2]
     x = p[0] + t * d[:, 0]
     np.testing.assert_allclose(L, 0.5 + 0.5 * np.cos(2 * math.pi * x / 100.0), atol=1e-12)
+
+
+def _horizon_world(ground, sky):
+    """A uniform ground plane 100 mm below the eye under a uniform background, and a black and a white card far
+    behind the eye that fix the luminance range at [0, 1]."""
+    card = {"kind": "rect", "normal": [1, 0, 0], "u_axis": [0, 1, 0], "size_mm": [20, 20]}
+    return _objects_world([
+        {"kind": "plane", "name": "ground", "point_mm": [0, 0, -100], "normal": [0, 0, 1],
+         "texture": {"kind": "uniform", "mean_luminance": ground}},
+        {**card, "name": "black", "centre_mm": [-400, 100, 50], "texture": {"kind": "uniform", "mean_luminance": 0.0}},
+        {**card, "name": "white", "centre_mm": [-400, -100, 50], "texture": {"kind": "uniform", "mean_luminance": 1.0}},
+    ], background={"kind": "uniform", "luminance": sky})
+
+
+def test_a_fainter_edge_takes_a_smaller_dense_rule_at_the_same_error():
+    """The dense rule is chosen by the jump its edge can make (DENSE_RULES): the horizon between a uniform ground
+    and sky, at jumps of 0.05, 0.4 and 1 of the luminance range, takes the 128-, 256- and 512-ray rules, and each
+    errs (against the reference) about as the full rule at the full jump (rms and max within 25 %: a sampled
+    edge errs by a few rays' weight), as the rays^(-3/4) law that sets the thresholds says."""
+    names = {n: t for t, n in enumerate(wr.TIER_NAMES)}
+    p = np.zeros(3)
+    R = attitude_from_angles(0.3, 0.05, 0.0)  # a little pitched: the horizon crosses receptors at all offsets
+    worst = {}
+    for ground, sky, rule in ((0.45, 0.5, "dense-128"), (0.1, 0.5, "dense-256"), (0.0, 1.0, "dense")):
+        ren = wr.WorldRenderer(EYE, _horizon_world(ground, sky))
+        v = ren.render(p, R)
+        # receptors looking within 1.5 sigma of the horizon, towards +x (away from the cards)
+        d = EYE.directions_E @ R.T
+        sel = (np.abs(np.arcsin(d[:, 2])) < 1.5 * EYE.sigma_rad) & (d[:, 0] > 0.3)
+        assert sel.sum() >= 10
+        assert set(ren.tiers[sel].tolist()) == {names[rule]}, (rule, np.bincount(ren.tiers[sel]))
+        e = np.abs(v - ren.reference(p, R, 4096))[sel]
+        worst[rule] = (float(np.sqrt(np.mean(e ** 2))), float(e.max()))
+    for rule in ("dense-128", "dense-256"):
+        # rms and max within a quarter of the full rule's: a sampled edge's error is a few rays' weight
+        assert worst[rule][0] <= 1.25 * worst["dense"][0] and worst[rule][1] <= 1.25 * worst["dense"][1], worst
+    assert worst["dense"][1] < 0.01, worst

@@ -47,6 +47,13 @@ GH_NODES, GH_SIGMA1, FOOTPRINT = 3, 0.6, 0.8
 N_CHIRP, CHIRP_FOOTPRINT = 96, 0.35
 #: the dense rule of a receptor that sees more than one surface or a small object: rays, footprint / sigma
 N_DENSE, DENSE_FOOTPRINT = 512, 0.15
+#: the dense rules by the jump an edge can make (the luminance spread of the grid and probes, widened by their
+#: textures' amplitude at DENSE_FOOTPRINT, as a fraction of the world's luminance range): (rays, footprint / sigma,
+#: largest jump). A sampled edge errs by ~ jump * rays^(-3/4), so the smaller rules take the jumps at which their
+#: error is the full rule's at a jump of the whole range: (n / N_DENSE)^(3/4)
+DENSE_RULES = ((N_DENSE, DENSE_FOOTPRINT, math.inf),
+               (256, DENSE_FOOTPRINT * math.sqrt(2.0), 0.5 ** 0.75),
+               (128, DENSE_FOOTPRINT * 2.0, 0.25 ** 0.75))
 #: the one-surface rule takes a texture whose amplitude, blurred by the whole acceptance, exceeds AMP_TOL of the
 #: world's luminance range only where its rays' distances differ by less than TRATIO_MAX (else the chirp rule)
 AMP_TOL, TRATIO_MAX = 0.002, 1.25
@@ -463,7 +470,7 @@ PROBE_RADIUS = 2.2
 N_PROBES = 8
 #: tiers, as :func:`render_frame` reports them per receptor
 TIER_SURFACE, TIER_CHIRP, TIER_DENSE = 0, 1, 2
-TIER_NAMES = ("surface", "chirp", "dense")
+TIER_NAMES = ("surface", "chirp") + tuple("dense" if n == N_DENSE else f"dense-{n}" for n, _, _ in DENSE_RULES)
 
 
 def bounding_spheres(obj_kind, obj_geom, obj_int, tri_v) -> np.ndarray:
@@ -533,15 +540,17 @@ def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geo
 
 @njit(**KERNEL)
 def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
-                 chirp_tab, dense_tab, small, spheres, amp_tol, tratio_max, kstart, obj_kind, obj_geom, obj_int,
-                 obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
+                 chirp_tab, dense_tab, dense_rules, small, spheres, amp_tol, tratio_max, kstart, obj_kind, obj_geom,
+                 obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
                  img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
     tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP or TIER_DENSE).
 
     axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
     frame; sigma (rad); grid_tab (G, 3), grid_w (G,): the one-surface rule (exponential-map table, weights);
-    probe_tab (P, 3): the probes; chirp_tab (C, 3), dense_tab (D, 3): the chirp and dense rules (equal weights);
+    probe_tab (P, 3): the probes; chirp_tab (C, 3), dense_tab (D, 3): the chirp and dense rules (equal weights;
+    dense_tab the dense rules one after another, dense_rules (J, 4) their first row, rays, footprint (rad) and the
+    largest jump (luminance) each takes, finest first);
     small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); amp_tol:
     the texture amplitude (luminance) below which a surface's texture, blurred by the whole acceptance, is too
     faint to need more than the one-surface rule; tratio_max: the largest ratio of the rays' distances on one
@@ -550,9 +559,10 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
     G = grid_tab.shape[0]
     P = probe_tab.shape[0]
     s = FOOTPRINT * sigma
-    s_dense = DENSE_FOOTPRINT * sigma
-    # the texture seen by the whole acceptance, from a ray's footprint exponent: (sigma / s)^2
+    # the texture seen by the whole acceptance, from a ray's footprint exponent: (sigma / s)^2; and by the finest
+    # dense rule's footprint
     widen = 1.0 / (FOOTPRINT * FOOTPRINT)
+    widen_fine = (DENSE_FOOTPRINT / FOOTPRINT) ** 2
     for i in range(n):
         a0 = R[0, 0] * axes[i, 0] + R[0, 1] * axes[i, 1] + R[0, 2] * axes[i, 2]
         a1 = R[1, 0] * axes[i, 0] + R[1, 1] * axes[i, 1] + R[1, 2] * axes[i, 2]
@@ -616,10 +626,41 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
             out[i] = acc
             tiers[i] = TIER_SURFACE
             continue
+        if simple:
+            r0, nr, sr, tier = 0, chirp_tab.shape[0], CHIRP_FOOTPRINT * sigma, TIER_CHIRP
+        else:
+            # the jump an edge here can make: the spread of the grid's and probes' luminance, each widened by its
+            # texture's amplitude at the finest dense footprint; the dense rule's edge error grows with the jump
+            # and falls with its rays, so a faint edge takes a smaller rule (DENSE_RULES)
+            lo = INF
+            hi = -INF
+            for k in range(G + P):
+                if k < G:
+                    e0, e1, e2 = grid_tab[k, 0], grid_tab[k, 1], grid_tab[k, 2]
+                else:
+                    e0, e1, e2 = probe_tab[k - G, 0], probe_tab[k - G, 1], probe_tab[k - G, 2]
+                dx = e0 * a0 + e1 * f0 + e2 * g0
+                dy = e0 * a1 + e1 * f1 + e2 * g1
+                dz = e0 * a2 + e1 * f2 + e2 * g2
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
+                                             obj_motion, tri_v, bvh_box, bvh_meta)
+                if o < 0:
+                    L = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+                    A = 0.0
+                else:
+                    L, A = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen_fine, time,
+                                     obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par,
+                                     mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv)
+                lo = min(lo, L - A)
+                hi = max(hi, L + A)
+            j = 0
+            while j + 1 < dense_rules.shape[0] and hi - lo <= dense_rules[j + 1, 3]:
+                j += 1
+            r0, nr, sr = int(dense_rules[j, 0]), int(dense_rules[j, 1]), dense_rules[j, 2]
+            tier = TIER_DENSE + j
         rule = chirp_tab if simple else dense_tab
-        sr = CHIRP_FOOTPRINT * sigma if simple else s_dense
         acc = 0.0
-        for k in range(rule.shape[0]):
+        for k in range(r0, r0 + nr):
             dx = rule[k, 0] * a0 + rule[k, 1] * f0 + rule[k, 2] * g0
             dy = rule[k, 0] * a1 + rule[k, 1] * f1 + rule[k, 2] * g1
             dz = rule[k, 0] * a2 + rule[k, 1] * f2 + rule[k, 2] * g2
@@ -631,8 +672,8 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                 acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 1.0, time,
                                  obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                  comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
-        out[i] = acc / rule.shape[0]
-        tiers[i] = TIER_CHIRP if simple else TIER_DENSE
+        out[i] = acc / nr
+        tiers[i] = tier
     return out
 
 
@@ -726,7 +767,12 @@ class WorldRenderer:
         lo, hi = A.luminance_range
         self.amp_tol = AMP_TOL * (hi - lo)
         # the chirp and dense rules: Gaussian sunflowers of equal weights
-        self.dense_tab = offset_table(sunflower(N_DENSE, math.sqrt(1.0 - DENSE_FOOTPRINT ** 2))[0], self.sigma)
+        tabs, rules = [], []
+        for n_rays, foot, jump in DENSE_RULES:
+            rules.append((sum(len(t) for t in tabs), n_rays, foot * self.sigma, jump * (hi - lo)))
+            tabs.append(offset_table(sunflower(n_rays, math.sqrt(1.0 - foot ** 2))[0], self.sigma))
+        self.dense_tab = np.ascontiguousarray(np.concatenate(tabs))
+        self.dense_rules = np.array(rules, dtype=float)
         self.chirp_tab = offset_table(sunflower(N_CHIRP, math.sqrt(1.0 - CHIRP_FOOTPRINT ** 2))[0], self.sigma)
         # the objects sorted by kind (the kernels loop over each kind's rows)
         order = np.argsort(A.obj_kind, kind="stable")
@@ -770,7 +816,7 @@ class WorldRenderer:
         g, sp = self._at(float(time_ms))
         small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
         return render_frame(p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
-                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, small, sp, self.amp_tol,
+                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules, small, sp, self.amp_tol,
                             TRATIO_MAX, self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
                             *self._rest, out, self.tiers)
 
