@@ -409,3 +409,49 @@ def test_panorama_yaw_offset_turns_the_image():
         a = T.panorama_sample(0, *d, 0.0, 0.06, f1, l1, d1)
         b = T.panorama_sample(0, *d, yaw, 0.06, f2, l2, d2)
         assert abs(a - b) < 1e-6
+
+
+def _checker_series(x, y, a, b, c, cut=13.0):
+    """The blurred checkerboard's Fourier series term by term (numpy): sum over odd m > 0, odd n > 0, both signs,
+    of -sgn 8 / (pi^2 m n) exp(-2 pi^2 q) cos(2 pi (m x + sgn n y)), q = m^2 a + 2 sgn m n b + n^2 c, the terms
+    with 2 pi^2 q below cut."""
+    M = np.arange(1, 400, 2)[:, None]
+    N = np.arange(1, 400, 2)[None, :]
+    out = 0.0
+    for sgn in (-1.0, 1.0):
+        q = M * M * a + 2 * sgn * M * N * b + N * N * c
+        keep = 2 * np.pi**2 * q < cut
+        term = -sgn * 8 / (np.pi**2 * M * N) * np.exp(-2 * np.pi**2 * q) * np.cos(2 * np.pi * (M * x + sgn * N * y))
+        out += term[keep].sum()
+    return out
+
+
+@pytest.mark.parametrize("major, minor, angle", [(0.3, 0.3, 0.0), (0.2, 0.05, 0.4), (1.0, 0.05, 1.1),
+                                                 (0.1, 0.02, 2.5), (3.0, 0.12, 0.7)])
+def test_the_checker_series_by_recurrence_is_the_series_term_by_term(major, minor, angle):
+    """textures._checker_fourier sums its terms along n by recurrences of the phase and the Gaussian: the same
+    sum as the terms one by one, to 1e-12 of the amplitude (footprints round, long, thin and oblique)."""
+    ca, sa = math.cos(angle), math.sin(angle)
+    a = major**2 * ca**2 + minor**2 * sa**2
+    c = major**2 * sa**2 + minor**2 * ca**2
+    b = (major**2 - minor**2) * ca * sa
+    for x, y in ((0.13, 0.71), (0.5, 0.02), (0.87, 0.33)):
+        assert T._checker_fourier(x, y, a, b, c) == pytest.approx(_checker_series(x, y, a, b, c), abs=1e-12)
+
+
+def test_the_filtered_checker_is_its_series_near_corners():
+    """checker_filtered_cov near the checks' corners (whichever exact sum it takes) against the series term by
+    term: within 1e-4 of the amplitude for round to 1:20 footprints of 0.03-0.3 period at any orientation."""
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(300):
+        major = 10 ** rng.uniform(-1.5, -0.5)
+        minor = major * 10 ** rng.uniform(-1.3, 0.0)
+        ang = rng.uniform(0, math.pi)
+        ca, sa = math.cos(ang), math.sin(ang)
+        a = major**2 * ca**2 + minor**2 * sa**2
+        c = major**2 * sa**2 + minor**2 * ca**2
+        b = (major**2 - minor**2) * ca * sa
+        x, y = 0.5 * rng.integers(0, 2) + rng.normal(0, 0.05), 0.5 * rng.integers(0, 2) + rng.normal(0, 0.05)
+        worst = max(worst, abs(T.checker_filtered_cov(x, y, a, b, c) - _checker_series(x, y, a, b, c)))
+    assert worst < 1e-4

@@ -927,20 +927,16 @@ def _checker_conditional(x, y, sx, sy, rho):
     return tot / (sx * math.sqrt(2.0 * math.pi))
 
 
-#: checker_filtered_cov: below this footprint std (periods, the smaller of the two axes) the separable product of
-#: filtered square waves (exact away from the checks' corners), above it the 2-D Fourier series with the whole
-#: covariance (exact; few terms there)
-CHECKER_SWITCH = 0.12
-
-
 @njit(**KERNEL)
 def checker_filtered_cov(x, y, a, b, c):
     """The +-1 checkerboard sq(x) sq(y) (periods; sq of :func:`square_wave_filtered`) convolved with the Gaussian
-    of covariance [[a, b], [b, c]] (periods^2) at (x, y), exact to ~1e-5 of the amplitude: far from every edge
-    (6 marginal std) the square's sign; near edges of one direction only, that direction's filtered square wave;
-    near a corner, the Fourier series of ``_checker_fourier`` where it has few terms (a footprint with minor
-    std >= CHECKER_SWITCH, or long and of area >= 0.02 period^2), else the product of the filtered square waves
-    (uncorrelated) or the integral of ``_checker_conditional``."""
+    of covariance [[a, b], [b, c]] (periods^2) at (x, y): far from every edge (6 marginal std) the square's sign;
+    near edges of one direction only, that direction's filtered square wave; near a corner, the cheaper by
+    estimate of the Fourier series of ``_checker_fourier`` (exact: its cut is exp(-13)) and the integral of
+    ``_checker_conditional`` (or the product of the filtered square waves, uncorrelated). Measured against the
+    series at 3000 random points and footprints a regime (major std; amplitude 1): 2e-7 at 0.003-0.03 period and
+    aspect to 1:10, 4e-5 at 0.03-0.3 period and aspect to 1:20, 2e-3 at aspect 1:20-1:100, 4e-3 at 0.1-10 periods
+    and aspect 1:100-1:1000 (the conditional integral's, where the series would need thousands of terms)."""
     sa = math.sqrt(max(a, 0.0))
     sc = math.sqrt(max(c, 0.0))
     # far (> 6 marginal std) from every edge: the footprint lies in one square (its mass across < 1e-9)
@@ -957,10 +953,17 @@ def checker_filtered_cov(x, y, a, b, c):
         return (1.0 if x - math.floor(x) < 0.5 else -1.0) * square_wave_filtered(y, sc)
     lam_min = 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
     det = a * c - b * b
-    # the Fourier series has ~ pi T / (4 sqrt(det)) terms above exp(-2 pi^2 T): cheap unless the footprint is
-    # small in area; then the conditional integral, whose pieces grow with the footprint's length
-    if lam_min >= CHECKER_SWITCH * CHECKER_SWITCH or (det > 4e-4 and max(sa, sc) > 0.25):
-        return _checker_fourier(x, y, a, b, c)
+    # the cheaper of two exact sums: the Fourier series, ~ pi T / (4 sqrt(det)) terms above exp(-2 pi^2 T) in
+    # ~ sqrt(T c / det) runs along n (a few ns a term by recurrence, ~60 ns to start a run), cheap unless the
+    # footprint is small in area; and the conditional integral, 8 nodes (~40 ns each) on each piece between
+    # breakpoints (every half period of x and of the conditional mean over +-6 std, and 8 more), whose pieces
+    # grow with the footprint's length
+    if det > 0.0:
+        T = _FOURIER_CUT / (2.0 * math.pi * math.pi)
+        series = 60.0 * math.sqrt(T * max(a, c) / det) + 4.0 * T / math.sqrt(det)
+        pieces = 24.0 * (max(sa, sc) + abs(b) / max(min(sa, sc), 1e-300)) + 8.0
+        if series < 320.0 * pieces:
+            return _checker_fourier(x, y, a, b, c)
     rho = b / (sa * sc) if sa > 0.0 and sc > 0.0 else 0.0
     if abs(rho) < 1e-3 or sa < 1e-12 or sc < 1e-12:
         return square_wave_filtered(x, sa) * square_wave_filtered(y, sc)
@@ -1000,12 +1003,23 @@ def _checker_fourier(x, y, a, b, c):
                 lo = max(1, int(math.ceil(n0 - w)))
                 if lo % 2 == 0:
                     lo += 1
+                # along n (steps of 2) by recurrences: the phase turns by 4 pi sgn y, the Gaussian's ratio
+                # exp(-2 pi^2 (q(n + 2) - q(n))) shrinks by exp(-16 pi^2 c) a step
                 n = lo
+                q = m * m * a + 2.0 * sgn * m * n * b + n * n * c
+                e = math.exp(-tp2 * q)
+                r = math.exp(-tp2 * (4.0 * sgn * m * b + 4.0 * c * (n + 1)))
+                rr = math.exp(-tp2 * 8.0 * c)
+                th = tpi * (m * x + sgn * n * y)
+                cs, sn = math.cos(th), math.sin(th)
+                cd, sd = math.cos(2.0 * tpi * sgn * y), math.sin(2.0 * tpi * sgn * y)
+                gm = -sgn * 8.0 / (math.pi * math.pi * m)
                 while n <= n0 + w:
-                    q = m * m * a + 2.0 * sgn * m * n * b + n * n * c
-                    g = 16.0 / (math.pi * math.pi * m * n)
                     # sin A sin B = (cos(A - B) - cos(A + B)) / 2: (m, -n) enters with +, (m, +n) with -
-                    out += -sgn * 0.5 * g * math.exp(-tp2 * q) * math.cos(tpi * (m * x + sgn * n * y))
+                    out += gm / n * e * cs
+                    e *= r
+                    r *= rr
+                    cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
                     n += 2
         m += 2
     return out
