@@ -29,7 +29,7 @@ VISION_CORRIDOR = dict(width_mm=100.0, floor_wavelength_mm=100.0, wall_wavelengt
 def _cast(ren, p, d, time_ms=0.0):
     A = ren.kernel_args(time_ms)
     d = np.asarray(d, float) / np.linalg.norm(d)
-    return wr.cast_all(*p, *d, time_ms, A[0], A[2], A[3], A[5], ren.arrays.tri_v, ren.arrays.bvh_box,
+    return wr.cast_all(*p, *d, time_ms, A[0], A[1], A[3], A[4], A[6], ren.arrays.tri_v, ren.arrays.bvh_box,
                        ren.arrays.bvh_meta)
 
 
@@ -267,3 +267,47 @@ def test_a_fainter_edge_takes_a_smaller_dense_rule_at_the_same_error():
         # rms and max within a quarter of the full rule's: a sampled edge's error is a few rays' weight
         assert worst[rule][0] <= 1.25 * worst["dense"][0] and worst[rule][1] <= 1.25 * worst["dense"][1], worst
     assert worst["dense"][1] < 0.01, worst
+
+
+def test_culling_objects_outside_a_receptors_cone_changes_nothing():
+    """The kernel casts each receptor's rays only at the objects whose bounding sphere comes within the rules'
+    cone of its axis: renders bit for bit the same as casting at every object (the meadow's 30 objects, at random
+    poses), and most objects are culled for most receptors there."""
+    from guf.vision.world.presets import preset_world
+
+    w = preset_world("meadow")
+    ren = wr.WorldRenderer(EYE, w)
+    P, R = w.random_poses(2, 4, 60.0)
+    for k in range(2):
+        culled = ren.render(P[k], R[k]).copy()
+        cos_cone, ren.cos_cone = ren.cos_cone, -1.0  # a cone of the whole sphere: every object
+        try:
+            every = ren.render(P[k], R[k]).copy()
+        finally:
+            ren.cos_cone = cos_cone
+        assert np.array_equal(culled, every)
+    assert ren.cos_cone > math.cos(math.radians(20.0))  # the rules' rays lie within ~13 deg of the axis
+
+
+def test_the_dense_rules_cells_partition_their_rays():
+    """dense_rule_tables: each rule's rays fall into cells of about RAYS_PER_CELL (every ray in exactly one), each
+    cell's centre is its rays' centroid and its footprint their spread with the rays' own, and neighbours are
+    mutual."""
+    sigma = EYE.sigma_rad
+    tab, rules, ctab, crows, nb_start, nb, cs = wr.dense_rule_tables(sigma, 1.0)
+    assert len(tab) == sum(n for n, _, _ in wr.DENSE_RULES)
+    for j, (n_rays, foot, _) in enumerate(wr.DENSE_RULES):
+        row, n, _, _, c0, nc = rules[j]
+        cells = range(int(c0), int(c0 + nc))
+        rows = np.concatenate([np.arange(*crows[c]) for c in cells])
+        assert np.array_equal(np.sort(rows), np.arange(row, row + n))
+        sizes = np.diff(crows[int(c0):int(c0 + nc)], axis=1).ravel()
+        assert sizes.min() >= 1 and abs(sizes.mean() - wr.RAYS_PER_CELL) < 1e-12
+        for c in cells:
+            d = tab[crows[c, 0]:crows[c, 1]]
+            centroid = d.mean(0)
+            # the centre's direction is the rays' centroid's (to the exponential map's curvature)
+            assert np.degrees(np.arccos(np.clip(ctab[c] @ (centroid / np.linalg.norm(centroid)), -1, 1))) < 0.01
+            assert cs[c] > foot * sigma
+            for m in nb[nb_start[c]:nb_start[c + 1]]:
+                assert c in nb[nb_start[m]:nb_start[m + 1]] and c0 <= m < c0 + nc

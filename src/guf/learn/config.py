@@ -227,7 +227,7 @@ class TaskConfig(Section):
         if vision and t.six_dof:
             raise ValueError(f"observation.sources {sorted(vision)} need the eye, which these tasks fly in the "
                              "planar plant only (task.six_dof = false): in 6 DOF the ray-casting eye renders "
-                             "at ~10-160 frames/s, too slow to learn on")
+                             "at ~25-290 frames/s, too slow to learn on")
         if t.kind == "perturbation" and not t.six_dof and set(t.pulse.axes) != {"pitch"}:
             raise ValueError(f"task.pulse.axes {list(t.pulse.axes)}: a planar fly takes pitch pulses only")
         if t.kind == "perturbation" and t.pulse.start_ms[1] + t.pulse.duration_ms > t.duration_ms:

@@ -12,7 +12,14 @@ of aliasing). Three tiers, chosen per receptor and per frame by what its rays se
 * **chirp**: one surface whose texture's frequency changes across the acceptance (a floor or a wall seen
   obliquely): a Gaussian sunflower of N_CHIRP rays, footprint CHIRP_FOOTPRINT sigma;
 * **dense**: two or more surfaces (an edge; the sky's horizon counts as one), or a small object near: a
-  sunflower of N_DENSE rays, footprint DENSE_FOOTPRINT sigma.
+  sunflower of N_DENSE rays, footprint DENSE_FOOTPRINT sigma, or of 256 or 128 rays where the edge is faint
+  (DENSE_RULES: the jump its edge can make). Every ray is cast, but shaded by cells (:func:`_dense_cells`): the
+  rays grouped by RAYS_PER_CELL, a cell on one surface shaded once at its rays' centroid with the footprint of their
+  spread; in the full rule a cell whose centre and every neighbour's centre meet one surface is taken as lying on
+  it without casting its rays (not near a small object).
+
+Each receptor's rays are cast only at the objects whose bounding sphere comes within the rules' cone of its axis
+(:func:`_cull`; exact: the cone holds every ray).
 
 Surfaces and materials are those of guf.vision.world.layout; textures are pre-filtered by :func:`shade_hit`
 by material: sinusoids analytically (``exp(-k^T S k / 2)``), checkers and square waves by their filtered closed
@@ -33,7 +40,7 @@ import math
 import numpy as np
 from numba import njit
 
-from guf.kernels import KERNEL
+from guf.kernels import KERNEL, stack_f64, stack_i64
 
 from guf.vision.world.layout import (BG_PANORAMA, BG_SKY, K_CYLINDER, K_DISC, K_MESH, K_PLANE, K_RECT, K_SPHERE,
                                      M_CHECKER, M_IMAGE, M_SINES, M_SQUARE)
@@ -54,6 +61,12 @@ N_DENSE, DENSE_FOOTPRINT = 512, 0.15
 DENSE_RULES = ((N_DENSE, DENSE_FOOTPRINT, math.inf),
                (256, DENSE_FOOTPRINT * math.sqrt(2.0), 0.5 ** 0.75),
                (128, DENSE_FOOTPRINT * 2.0, 0.25 ** 0.75))
+#: the dense rules by cells (:func:`_dense_cells`): a rule's rays grouped by the nearest point of a sunflower of
+#: rays / RAYS_PER_CELL points, each cell on one surface shaded once at its rays' centroid with a footprint of
+#: their spread; MAX_CELL bounds a cell's rays
+RAYS_PER_CELL, MAX_CELL = 8, 64
+#: the most cells of one rule (the full rule's)
+MAX_CELLS = N_DENSE // RAYS_PER_CELL
 #: the one-surface rule takes a texture whose amplitude, blurred by the whole acceptance, exceeds AMP_TOL of the
 #: world's luminance range only where its rays' distances differ by less than TRATIO_MAX (else the chirp rule)
 AMP_TOL, TRATIO_MAX = 0.002, 1.25
@@ -96,7 +109,8 @@ def offset_table(offsets_sigma: np.ndarray, sigma: float) -> np.ndarray:
 
 
 @njit(**KERNEL)
-def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, active, obj_int, obj_motion, tri_v, bvh_box,
+                bvh_meta):
     """The nearest hit nearer than best_t on the meshes m0 .. m1 - 1: (t, object, triangle, b1, b2); object -1
     when none is nearer."""
     best_o = -1
@@ -104,6 +118,8 @@ def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motio
     bb1 = 0.0
     bb2 = 0.0
     for i in range(m0, m1):
+        if active[i] == 0:
+            continue
         t, tri, b1, b2 = mesh_hit(ox - obj_motion[i, 0] * time, oy - obj_motion[i, 1] * time,
                                   oz - obj_motion[i, 2] * time, dx, dy, dz, best_t, obj_int[i, 2], obj_int[i, 0],
                                   bvh_box, bvh_meta, tri_v)
@@ -117,7 +133,8 @@ def cast_meshes(ox, oy, oz, dx, dy, dz, time, m0, m1, best_t, obj_int, obj_motio
 
 
 @njit(inline="always", **KERNEL)
-def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, active, geom, obj_int, obj_motion, tri_v, bvh_box,
+                  bvh_meta):
     """The first analytic surface (planes, rectangles, discs, cylinders, spheres) along the ray o + t d (d unit,
     world mm): (t, object, -1, 0, 0); object -1 (and t = inf) when the ray meets none. The first part of
     :func:`cast_all`.
@@ -127,6 +144,8 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
     best_t = INF
     best_o = -1
     for i in range(kstart[K_PLANE], kstart[K_PLANE + 1]):
+        if active[i] == 0:
+            continue
         nd = geom[i, 3] * dx + geom[i, 4] * dy + geom[i, 5] * dz
         if nd != 0.0:
             t = (geom[i, 3] * (geom[i, 0] - ox) + geom[i, 4] * (geom[i, 1] - oy) + geom[i, 5] * (geom[i, 2] - oz)) / nd
@@ -134,6 +153,8 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
                 best_t = t
                 best_o = i
     for i in range(kstart[K_RECT], kstart[K_DISC + 1]):
+        if active[i] == 0:
+            continue
         nd = geom[i, 3] * dx + geom[i, 4] * dy + geom[i, 5] * dz
         if nd == 0.0:
             continue
@@ -153,6 +174,8 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
         best_t = t
         best_o = i
     for i in range(kstart[K_CYLINDER], kstart[K_CYLINDER + 1]):
+        if active[i] == 0:
+            continue
         wx = ox - geom[i, 0]
         wy = oy - geom[i, 1]
         wz = oz - geom[i, 2]
@@ -187,6 +210,8 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
                 best_t = t
                 best_o = i
     for i in range(kstart[K_SPHERE], kstart[K_SPHERE + 1]):
+        if active[i] == 0:
+            continue
         wx = ox - geom[i, 0]
         wy = oy - geom[i, 1]
         wz = oz - geom[i, 2]
@@ -206,18 +231,18 @@ def cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motio
 
 
 @njit(inline="always", **KERNEL)
-def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
+def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, active, geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta):
     """The first surface along the ray o + t d (d unit, world mm): (t, object, triangle, b1, b2); object -1 (and
     t = inf) when the ray meets nothing; triangle and the barycentric b1, b2 for meshes (-1, 0, 0 otherwise).
 
     Objects are sorted by kind, kind k's rows kstart[k] .. kstart[k + 1] - 1; geom is their geometry at the
     frame's time (WorldRenderer moves the analytic objects; meshes move by obj_motion * time here). The analytic
     primitives by :func:`cast_analytic`, then the meshes nearer than their hit."""
-    best_t, best_o, best_tri, bb1, bb2 = cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, geom, obj_int,
+    best_t, best_o, best_tri, bb1, bb2 = cast_analytic(ox, oy, oz, dx, dy, dz, time, kstart, active, geom, obj_int,
                                                        obj_motion, tri_v, bvh_box, bvh_meta)
     if kstart[K_MESH + 1] > kstart[K_MESH]:
         t, o, tri, b1, b2 = cast_meshes(ox, oy, oz, dx, dy, dz, time, kstart[K_MESH], kstart[K_MESH + 1], best_t,
-                                        obj_int, obj_motion, tri_v, bvh_box, bvh_meta)
+                                        active, obj_int, obj_motion, tri_v, bvh_box, bvh_meta)
         if o >= 0:
             best_t = t
             best_o = o
@@ -538,10 +563,138 @@ def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geo
     return -1
 
 
+@njit(inline="always", **KERNEL)
+def _surface_id(o, dz, bg_kind):
+    """The surface a cast met, for telling surfaces apart: the object, or -1 for the background, -2 below the
+    sky's horizon (another surface)."""
+    if o < 0 and bg_kind == BG_SKY and dz < 0.0:
+        return -2
+    return o
+
+
+@njit(**KERNEL)
+def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cell_rows, cell_nb_start, cell_nb, c0,
+                 nc, trust, s, cell_s, kstart,
+                 active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                 img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par):
+    """A dense rule's sum (the luminance of its rays in tab, footprint s, summed) by its cells c0 .. c0 + nc - 1
+    (:func:`dense_rule_tables`): every ray cast, but a cell whose rays and centre all meet one surface shaded once,
+    at its centre with the footprint cell_s[c] of its rays' spread, for all its rays; a cell an edge crosses shaded
+    ray by ray."""
+    bt = stack_f64(MAX_CELL)
+    bb1 = stack_f64(MAX_CELL)
+    bb2 = stack_f64(MAX_CELL)
+    bo = stack_i64(MAX_CELL)
+    btri = stack_i64(MAX_CELL)
+    # the cells' centres first: a cell whose centre and every neighbour's centre meet one surface is taken as lying
+    # on it (when trust: no small object near), its centre shaded once; the others are checked ray by ray
+    ct = stack_f64(MAX_CELLS)
+    cb1 = stack_f64(MAX_CELLS)
+    cb2 = stack_f64(MAX_CELLS)
+    co = stack_i64(MAX_CELLS)
+    ctri = stack_i64(MAX_CELLS)
+    csid = stack_i64(MAX_CELLS)
+    for q in range(nc):
+        c = c0 + q
+        dx = cell_tab[c, 0] * a0 + cell_tab[c, 1] * f0 + cell_tab[c, 2] * g0
+        dy = cell_tab[c, 0] * a1 + cell_tab[c, 1] * f1 + cell_tab[c, 2] * g1
+        dz = cell_tab[c, 0] * a2 + cell_tab[c, 1] * f2 + cell_tab[c, 2] * g2
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                     obj_motion, tri_v, bvh_box, bvh_meta)
+        ct[q] = t
+        co[q] = o
+        ctri[q] = tri
+        cb1[q] = b1
+        cb2[q] = b2
+        csid[q] = _surface_id(o, dz, bg_kind)
+    acc = 0.0
+    for c in range(c0, c0 + nc):
+        dx = cell_tab[c, 0] * a0 + cell_tab[c, 1] * f0 + cell_tab[c, 2] * g0
+        dy = cell_tab[c, 0] * a1 + cell_tab[c, 1] * f1 + cell_tab[c, 2] * g1
+        dz = cell_tab[c, 0] * a2 + cell_tab[c, 1] * f2 + cell_tab[c, 2] * g2
+        tc, oc, tric, b1c, b2c = ct[c - c0], co[c - c0], ctri[c - c0], cb1[c - c0], cb2[c - c0]
+        sid = csid[c - c0]
+        vouched = trust
+        if vouched:
+            for m in range(cell_nb_start[c], cell_nb_start[c + 1]):
+                if csid[cell_nb[m] - c0] != sid:
+                    vouched = False
+                    break
+        k0 = cell_rows[c, 0]
+        n = cell_rows[c, 1] - k0
+        if vouched:
+            if oc < 0:
+                L = background(dx, dy, dz, cell_s[c], bg_kind, bg_par, img_first, img_level, img_data)
+            else:
+                L = shade_hit(oc, tric, b1c, b2c, tc, dx, dy, dz, p[0], p[1], p[2], cell_s[c], 1.0, time, obj_kind,
+                              obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                              img_first, img_level, img_data, tri_v, tri_uv)[0]
+            acc += n * L
+            continue
+        pure = True
+        for q in range(n):
+            k = k0 + q
+            ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
+            ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
+            ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], ex, ey, ez, time, kstart, active, obj_geom, obj_int, obj_motion,
+                                         tri_v, bvh_box, bvh_meta)
+            bt[q] = t
+            bo[q] = o
+            btri[q] = tri
+            bb1[q] = b1
+            bb2[q] = b2
+            if _surface_id(o, ez, bg_kind) != sid:
+                pure = False
+        if pure:
+            if oc < 0:
+                L = background(dx, dy, dz, cell_s[c], bg_kind, bg_par, img_first, img_level, img_data)
+            else:
+                L = shade_hit(oc, tric, b1c, b2c, tc, dx, dy, dz, p[0], p[1], p[2], cell_s[c], 1.0, time, obj_kind,
+                              obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                              img_first, img_level, img_data, tri_v, tri_uv)[0]
+            acc += n * L
+            continue
+        for q in range(n):
+            k = k0 + q
+            ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
+            ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
+            ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+            if bo[q] < 0:
+                acc += background(ex, ey, ez, s, bg_kind, bg_par, img_first, img_level, img_data)
+            else:
+                acc += shade_hit(bo[q], btri[q], bb1[q], bb2[q], bt[q], ex, ey, ez, p[0], p[1], p[2], s, 1.0, time,
+                                 obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
+                                 comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
+    return acc
+
+
+@njit(inline="always", **KERNEL)
+def _cull(p, a0, a1, a2, cos_cone, spheres, active):
+    """active[o] = 1 for the objects a receptor's rays can meet, 0 for the rest: its rays lie within the cone of
+    cosine cos_cone about its axis a; an unbounded object always, a bounded one when its bounding sphere (spheres:
+    centre, radius) holds the eye or comes within that cone."""
+    sin_cone = math.sqrt(max(0.0, 1.0 - cos_cone * cos_cone))
+    for q in range(spheres.shape[0]):
+        r = spheres[q, 3]
+        vx = spheres[q, 0] - p[0]
+        vy = spheres[q, 1] - p[1]
+        vz = spheres[q, 2] - p[2]
+        d2 = vx * vx + vy * vy + vz * vz
+        if not r < INF or d2 <= r * r:
+            active[q] = 1
+            continue
+        d = math.sqrt(d2)
+        sa = r / d
+        # within the cone widened by the sphere's angular radius asin(sa): cos(angle) >= cos(cone + asin(sa))
+        active[q] = 1 if (vx * a0 + vy * a1 + vz * a2) / d >= cos_cone * math.sqrt(1.0 - sa * sa) - sin_cone * sa else 0
+
+
 @njit(**KERNEL)
 def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
-                 chirp_tab, dense_tab, dense_rules, small, spheres, amp_tol, tratio_max, kstart, obj_kind, obj_geom,
-                 obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
+                 chirp_tab, dense_tab, dense_rules, cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s, small, spheres,
+                 cos_cone, amp_tol,
+                 tratio_max, kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
                  img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
     tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP or TIER_DENSE).
@@ -573,6 +726,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         g0 = R[0, 0] * tan2[i, 0] + R[0, 1] * tan2[i, 1] + R[0, 2] * tan2[i, 2]
         g1 = R[1, 0] * tan2[i, 0] + R[1, 1] * tan2[i, 1] + R[1, 2] * tan2[i, 2]
         g2 = R[2, 0] * tan2[i, 0] + R[2, 1] * tan2[i, 1] + R[2, 2] * tan2[i, 2]
+        _cull(p, a0, a1, a2, cos_cone, spheres, active)
         simple = True
         first = -2
         tmin = INF
@@ -583,7 +737,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
             dx = grid_tab[k, 0] * a0 + grid_tab[k, 1] * f0 + grid_tab[k, 2] * g0
             dy = grid_tab[k, 0] * a1 + grid_tab[k, 1] * f1 + grid_tab[k, 2] * g1
             dz = grid_tab[k, 0] * a2 + grid_tab[k, 1] * f2 + grid_tab[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion,
                                      tri_v, bvh_box, bvh_meta)
             if o < 0 and bg_kind == BG_SKY and dz < 0.0:
                 o = -2  # the sky's horizon is an edge: below it the background is another surface
@@ -611,7 +765,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                 dx = probe_tab[k, 0] * a0 + probe_tab[k, 1] * f0 + probe_tab[k, 2] * g0
                 dy = probe_tab[k, 0] * a1 + probe_tab[k, 1] * f1 + probe_tab[k, 2] * g1
                 dz = probe_tab[k, 0] * a2 + probe_tab[k, 1] * f2 + probe_tab[k, 2] * g2
-                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                          obj_motion, tri_v, bvh_box, bvh_meta)
                 if o < 0 and bg_kind == BG_SKY and dz < 0.0:
                     o = -2
@@ -642,7 +796,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                 dx = e0 * a0 + e1 * f0 + e2 * g0
                 dy = e0 * a1 + e1 * f1 + e2 * g1
                 dz = e0 * a2 + e1 * f2 + e2 * g2
-                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int,
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                              obj_motion, tri_v, bvh_box, bvh_meta)
                 if o < 0:
                     L = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
@@ -658,13 +812,28 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                 j += 1
             r0, nr, sr = int(dense_rules[j, 0]), int(dense_rules[j, 1]), dense_rules[j, 2]
             tier = TIER_DENSE + j
+        if not simple:
+            # neighbours vouch for a cell in the full rule only (its 64 cells; the coarser rules' cells are too
+            # wide for it), and not near a small object (a stem may pass between the centres)
+            trust = j == 0
+            for q in range(small.shape[0]):
+                if active[small[q]] != 0:
+                    trust = False
+            out[i] = _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, dense_tab, cell_tab, cell_rows,
+                                  cell_nb_start, cell_nb, int(dense_rules[j, 4]), int(dense_rules[j, 5]), trust, sr,
+                                  cell_s, kstart, active, obj_kind,
+                                  obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
+                                  comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind,
+                                  bg_par) / nr
+            tiers[i] = tier
+            continue
         rule = chirp_tab if simple else dense_tab
         acc = 0.0
         for k in range(r0, r0 + nr):
             dx = rule[k, 0] * a0 + rule[k, 1] * f0 + rule[k, 2] * g0
             dy = rule[k, 0] * a1 + rule[k, 1] * f1 + rule[k, 2] * g1
             dz = rule[k, 0] * a2 + rule[k, 1] * f2 + rule[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion,
                                       tri_v, bvh_box, bvh_meta)
             if o < 0:
                 acc += background(dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
@@ -678,7 +847,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
 
 
 @njit(**KERNEL)
-def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_geom,
+def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, active, obj_kind, obj_geom,
                  obj_int, obj_mat, obj_motion,
                  mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv,
                  bvh_box, bvh_meta, bg_kind, bg_par, out):
@@ -699,7 +868,7 @@ def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_
             dx = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
             dy = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
             dz = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion, tri_v,
                                       bvh_box, bvh_meta)
             if o < 0:
                 acc += w[k] * background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
@@ -713,13 +882,13 @@ def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, obj_kind, obj_
 
 
 @njit(**KERNEL)
-def trace_rays(p, dirs, s, time, kstart, obj_kind, obj_geom, obj_int, obj_mat,
+def trace_rays(p, dirs, s, time, kstart, active, obj_kind, obj_geom, obj_int, obj_mat,
                obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v,
                tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out):
     """The luminance along each ray dirs (m, 3) (unit, world) from p (3,) mm, footprint s (rad): out (m,)."""
     for k in range(dirs.shape[0]):
         dx, dy, dz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
-        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, obj_geom, obj_int, obj_motion, tri_v,
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion, tri_v,
                                    bvh_box, bvh_meta)
         if o < 0:
             out[k] = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
@@ -735,6 +904,47 @@ def probe_offsets() -> np.ndarray:
     """(N_PROBES, 2): the probes at PROBE_RADIUS sigma, every 45 deg from the grid's first axis."""
     th = np.arange(N_PROBES) * 2 * math.pi / N_PROBES
     return np.c_[np.cos(th), np.sin(th)] * PROBE_RADIUS
+
+
+def dense_rule_tables(sigma: float, span: float):
+    """The dense rules of DENSE_RULES for an acceptance of std sigma (rad) in a world of luminance range span, as
+    :func:`render_frame` takes them: ``(tab, rules, cell_tab, cell_rows, cell_s)``. tab (D, 3): every rule's rays
+    (exponential-map table), one rule after another, each sorted by cell; rules (J, 6): per rule its first row,
+    rays, footprint (rad), the largest jump (luminance) it takes, its first cell and its cells; the cells (a rule's
+    rays grouped by the nearest point of a sunflower of rays / RAYS_PER_CELL points): cell_tab (C, 3) their centres
+    (their rays' centroids), cell_rows (C, 2) their rows of tab, cell_s (C,) their footprints (rad: their rays'
+    spread, isotropic, with the rays' own footprint)."""
+    from scipy.spatial import Delaunay
+
+    tabs, rules, ctab, crows, cs, nbs = [], [], [], [], [], []
+    row = 0
+    for n_rays, foot, jump in DENSE_RULES:
+        xy = sunflower(n_rays, math.sqrt(1.0 - foot ** 2))[0]
+        n_cells = n_rays // RAYS_PER_CELL
+        cell = np.argmin(((xy[:, None, :] - sunflower(n_cells, 1.0)[0][None, :, :]) ** 2).sum(-1), axis=1)
+        counts = np.bincount(cell, minlength=n_cells)
+        if counts.min() == 0 or counts.max() > MAX_CELL:
+            raise ValueError(f"dense cells of {counts.min()}-{counts.max()} rays: outside 1..MAX_CELL = {MAX_CELL}")
+        xy = xy[np.argsort(cell, kind="stable")]
+        rules.append((row, n_rays, foot * sigma, jump * span, len(ctab), n_cells))
+        edges = np.r_[0, np.cumsum(counts)]
+        first = len(ctab)
+        cen = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            c = xy[a:b].mean(0)
+            cen.append(c)
+            ctab.append(c)
+            crows.append((row + a, row + b))
+            cs.append(math.sqrt(((xy[a:b] - c) ** 2).sum(1).mean() / 2 + foot ** 2) * sigma)
+        # each cell's neighbours: the cells its centre shares a Delaunay edge with
+        ptr, idx = Delaunay(np.array(cen)).vertex_neighbor_vertices
+        nbs += [first + idx[ptr[q]:ptr[q + 1]] for q in range(n_cells)]
+        tabs.append(offset_table(xy, sigma))
+        row += n_rays
+    nb_start = np.r_[0, np.cumsum([len(x) for x in nbs])].astype(np.int64)
+    return (np.ascontiguousarray(np.concatenate(tabs)), np.array(rules, dtype=float),
+            offset_table(np.array(ctab), sigma), np.array(crows, dtype=np.int64), nb_start,
+            np.concatenate(nbs).astype(np.int64), np.array(cs))
 
 
 class WorldRenderer:
@@ -767,12 +977,8 @@ class WorldRenderer:
         lo, hi = A.luminance_range
         self.amp_tol = AMP_TOL * (hi - lo)
         # the chirp and dense rules: Gaussian sunflowers of equal weights
-        tabs, rules = [], []
-        for n_rays, foot, jump in DENSE_RULES:
-            rules.append((sum(len(t) for t in tabs), n_rays, foot * self.sigma, jump * (hi - lo)))
-            tabs.append(offset_table(sunflower(n_rays, math.sqrt(1.0 - foot ** 2))[0], self.sigma))
-        self.dense_tab = np.ascontiguousarray(np.concatenate(tabs))
-        self.dense_rules = np.array(rules, dtype=float)
+        (self.dense_tab, self.dense_rules, self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb,
+         self.cell_s) = dense_rule_tables(self.sigma, hi - lo)
         self.chirp_tab = offset_table(sunflower(N_CHIRP, math.sqrt(1.0 - CHIRP_FOOTPRINT ** 2))[0], self.sigma)
         # the objects sorted by kind (the kernels loop over each kind's rows)
         order = np.argsort(A.obj_kind, kind="stable")
@@ -787,6 +993,13 @@ class WorldRenderer:
         self.spheres0 = bounding_spheres(self.obj_kind, self.geom0, self.obj_int, A.tri_v)
         self.finite = np.isfinite(self.spheres0[:, 3])
         self.tiers = np.zeros(eye.n_receptors, np.int64)
+        # the objects a receptor's rays can meet (render's kernel culls the rest per receptor; the reference and the
+        # rays of luminance() take every object)
+        self.active = np.ones(len(self.obj_kind), np.int64)
+        self.all_active = np.ones(len(self.obj_kind), np.int64)
+        tabs = (self.grid_tab, self.probe_tab, self.chirp_tab, self.dense_tab, self.cell_tab)
+        self.cos_cone = math.cos(min(math.pi, max(float(np.arccos(np.clip(t[:, 0], -1.0, 1.0)).max()) for t in tabs)
+                                     + 1e-6))
         self._rest = (A.mat_kind, A.mat_mean, A.mat_par, A.mat_comp_start, A.comp, A.img_first, A.img_level,
                       A.img_data, A.tri_v, A.tri_uv, A.bvh_box, A.bvh_meta, A.bg_kind, A.bg_par)
 
@@ -806,7 +1019,7 @@ class WorldRenderer:
     def kernel_args(self, time_ms: float = 0.0) -> tuple:
         """The world's arrays in the kernels' order, at time_ms."""
         g, _ = self._at(time_ms)
-        return (self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion) + self._rest
+        return (self.kstart, self.all_active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion) + self._rest
 
     def render(self, p_W_mm, R_WE, time_ms: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
         """Receptor values (n,) into out (default a new array)."""
@@ -816,8 +1029,10 @@ class WorldRenderer:
         g, sp = self._at(float(time_ms))
         small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
         return render_frame(p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
-                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules, small, sp, self.amp_tol,
-                            TRATIO_MAX, self.kstart, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
+                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules, self.cell_tab,
+                            self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s, small, sp, self.cos_cone,
+                            self.amp_tol,
+                            TRATIO_MAX, self.kstart, self.active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
                             *self._rest, out, self.tiers)
 
     def luminance(self, p_W_mm, dirs_W, s_rad: float = 0.0, time_ms: float = 0.0) -> np.ndarray:
