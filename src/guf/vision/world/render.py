@@ -13,13 +13,13 @@ of aliasing). Three tiers, chosen per receptor and per frame by what its rays se
   obliquely): a Gaussian sunflower of N_CHIRP rays, footprint CHIRP_FOOTPRINT sigma;
 * **dense**: two or more surfaces (an edge; the sky's horizon counts as one), or a small object near: a
   sunflower of N_DENSE rays, footprint DENSE_FOOTPRINT sigma, or of 256 or 128 rays where the edge is faint
-  (DENSE_RULES: the jump its edge can make). Every ray is cast, but shaded by cells (:func:`_dense_cells`): the
+  (DENSE_RULES: the jump its edge can make). Every ray is cast, but shaded by cells (``_dense_cells``): the
   rays grouped by RAYS_PER_CELL, a cell on one surface shaded once at its rays' centroid with the footprint of their
   spread; in the full rule a cell whose centre and every neighbour's centre meet one surface is taken as lying on
   it without casting its rays (not near a small object).
 
 Each receptor's rays are cast only at the objects whose bounding sphere comes within the rules' cone of its axis
-(:func:`_cull`; exact: the cone holds every ray).
+(``_cull``; exact: the cone holds every ray).
 
 Surfaces and materials are those of guf.vision.world.layout; textures are pre-filtered by :func:`shade_hit`
 by material: sinusoids analytically (``exp(-k^T S k / 2)``), checkers and square waves by their filtered closed
@@ -61,7 +61,7 @@ N_DENSE, DENSE_FOOTPRINT = 512, 0.15
 DENSE_RULES = ((N_DENSE, DENSE_FOOTPRINT, math.inf),
                (256, DENSE_FOOTPRINT * math.sqrt(2.0), 0.5 ** 0.75),
                (128, DENSE_FOOTPRINT * 2.0, 0.25 ** 0.75))
-#: the dense rules by cells (:func:`_dense_cells`): a rule's rays grouped by the nearest point of a sunflower of
+#: the dense rules by cells (``_dense_cells``): a rule's rays grouped by the nearest point of a sunflower of
 #: rays / RAYS_PER_CELL points, each cell on one surface shaded once at its rays' centroid with a footprint of
 #: their spread; MAX_CELL bounds a cell's rays
 RAYS_PER_CELL, MAX_CELL = 8, 64
@@ -622,30 +622,23 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
                     break
         k0 = cell_rows[c, 0]
         n = cell_rows[c, 1] - k0
-        if vouched:
-            if oc < 0:
-                L = background(dx, dy, dz, cell_s[c], bg_kind, bg_par, img_first, img_level, img_data)
-            else:
-                L = shade_hit(oc, tric, b1c, b2c, tc, dx, dy, dz, p[0], p[1], p[2], cell_s[c], 1.0, time, obj_kind,
-                              obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
-                              img_first, img_level, img_data, tri_v, tri_uv)[0]
-            acc += n * L
-            continue
-        pure = True
-        for q in range(n):
-            k = k0 + q
-            ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
-            ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
-            ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], ex, ey, ez, time, kstart, active, obj_geom, obj_int, obj_motion,
-                                         tri_v, bvh_box, bvh_meta)
-            bt[q] = t
-            bo[q] = o
-            btri[q] = tri
-            bb1[q] = b1
-            bb2[q] = b2
-            if _surface_id(o, ez, bg_kind) != sid:
-                pure = False
+        pure = vouched
+        if not vouched:
+            pure = True
+            for q in range(n):
+                k = k0 + q
+                ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
+                ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
+                ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], ex, ey, ez, time, kstart, active, obj_geom, obj_int,
+                                             obj_motion, tri_v, bvh_box, bvh_meta)
+                bt[q] = t
+                bo[q] = o
+                btri[q] = tri
+                bb1[q] = b1
+                bb2[q] = b2
+                if _surface_id(o, ez, bg_kind) != sid:
+                    pure = False
         if pure:
             if oc < 0:
                 L = background(dx, dy, dz, cell_s[c], bg_kind, bg_par, img_first, img_level, img_data)
