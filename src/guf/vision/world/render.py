@@ -381,7 +381,7 @@ def material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_st
             e = 0.5 * (ku * ku * suu + 2.0 * ku * kv * suv + kv * kv * svv)
             if e < 40.0:
                 L += comp[c, 2] * math.exp(-e) * math.cos(ku * u + kv * v + comp[c, 3])
-            if e * widen < 40.0:
+            if widen > 0.0 and e * widen < 40.0:
                 A += abs(comp[c, 2]) * math.exp(-e * widen)
         return L, A
     return mean, 0.0
@@ -401,13 +401,13 @@ def material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_co
         q = checker_filtered_cov(u / mat_par[m, 0] + mat_par[m, 3], v / mat_par[m, 1] + mat_par[m, 4], a, b, c)
         # the fundamentals' amplitude under the wider footprint (a checker's (1, +-1) terms: 8 / pi^2 each)
         A = mean * mat_par[m, 2] * (16.0 / math.pi ** 2) * math.exp(
-            -2.0 * math.pi ** 2 * (a + c - 2.0 * abs(b)) * widen)
+            -2.0 * math.pi ** 2 * (a + c - 2.0 * abs(b)) * widen) if widen > 0.0 else 0.0
         return mean * (1.0 + mat_par[m, 2] * q), A
     if mk == M_SQUARE:
         ca, sa = math.cos(mat_par[m, 1]), math.sin(mat_par[m, 1])
         x = (u * ca + v * sa) / mat_par[m, 0] + mat_par[m, 3]
         sx = math.sqrt(max(0.0, ca * ca * suu + 2.0 * ca * sa * suv + sa * sa * svv)) / mat_par[m, 0]
-        A = mean * mat_par[m, 2] * (4.0 / math.pi) * math.exp(-2.0 * math.pi ** 2 * sx * sx * widen)
+        A = mean * mat_par[m, 2] * (4.0 / math.pi) * math.exp(-2.0 * math.pi ** 2 * sx * sx * widen) if widen > 0.0 else 0.0
         return mean * (1.0 + mat_par[m, 2] * square_wave_filtered(x, sx)), A
     return mean, 0.0
 
@@ -444,7 +444,8 @@ def shade_hit(o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kin
     """(L, A): the luminance of object o hit at ray parameter t along d from the eye at (ox, oy, oz), pre-filtered
     by the ray's Gaussian footprint of angular standard deviation s (rad) projected onto the surface; and A, a
     bound on the texture's amplitude (luminance) that survives a footprint ``sqrt(widen)`` times wider (the
-    whole acceptance: how much texture the receptor can see here)."""
+    whole acceptance: how much texture the receptor can see here), not computed (0, for procedural textures) when
+    widen is 0 (the rules that need only L)."""
     m = obj_mat[o]
     mk = mat_kind[m]
     mean = mat_mean[m]
@@ -643,7 +644,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
             if oc < 0:
                 L = background(dx, dy, dz, cell_s[c], bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                L = shade_hit(oc, tric, b1c, b2c, tc, dx, dy, dz, p[0], p[1], p[2], cell_s[c], 1.0, time, obj_kind,
+                L = shade_hit(oc, tric, b1c, b2c, tc, dx, dy, dz, p[0], p[1], p[2], cell_s[c], 0.0, time, obj_kind,
                               obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
                               img_first, img_level, img_data, tri_v, tri_uv)[0]
             acc += n * L
@@ -656,7 +657,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
             if bo[q] < 0:
                 acc += background(ex, ey, ez, s, bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                acc += shade_hit(bo[q], btri[q], bb1[q], bb2[q], bt[q], ex, ey, ez, p[0], p[1], p[2], s, 1.0, time,
+                acc += shade_hit(bo[q], btri[q], bb1[q], bb2[q], bt[q], ex, ey, ez, p[0], p[1], p[2], s, 0.0, time,
                                  obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                  comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
     return acc
@@ -831,7 +832,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
             if o < 0:
                 acc += background(dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 1.0, time,
+                acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 0.0, time,
                                  obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                  comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
         out[i] = acc / nr
@@ -866,7 +867,7 @@ def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, active, obj_ki
             if o < 0:
                 acc += w[k] * background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
             else:
-                acc += w[k] * shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+                acc += w[k] * shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 0.0, time,
                                         obj_kind,
                                        obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
                                        img_first, img_level, img_data, tri_v, tri_uv)[0]
@@ -886,7 +887,7 @@ def trace_rays(p, dirs, s, time, kstart, active, obj_kind, obj_geom, obj_int, ob
         if o < 0:
             out[k] = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
         else:
-            out[k] = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 1.0, time,
+            out[k] = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, 0.0, time,
                                obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
                                comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
     return out
