@@ -286,7 +286,16 @@ def test_culling_objects_outside_a_receptors_cone_changes_nothing():
         finally:
             ren.cos_cone = cos_cone
         assert np.array_equal(culled, every)
-    assert ren.cos_cone > math.cos(math.radians(20.0))  # the rules' rays lie within ~13 deg of the axis
+    assert ren.cos_cone > math.cos(math.radians(20.0))  # the rules' rays lie within ~12 deg of the axis
+    # most objects culled for most receptors: the objects each receptor of the last pose may meet, by the kernel's cull
+    p, R_WE = P[-1], R[-1]
+    axes = EYE.directions_E @ R_WE.T
+    active = np.zeros(len(ren.obj_kind), np.int64)
+    kept = []
+    for a in axes:
+        wr._cull(p, a[0], a[1], a[2], ren.cos_cone, ren.spheres0, active)
+        kept.append(active.mean())
+    assert np.median(kept) < 0.25, np.median(kept)
 
 
 def test_the_dense_rules_cells_partition_their_rays():

@@ -254,10 +254,10 @@ def cast_all(ox, oy, oz, dx, dy, dz, time, kstart, active, geom, obj_int, obj_mo
 
 @njit(inline="always", **KERNEL)
 def frame_planar(o, tri, b1, b2, hx, hy, hz, time, obj_kind, obj_geom, obj_motion, tri_v, tri_uv):
-    """:func:`surface_frame` of planes, rectangles and discs. At the hit point h (world mm) of object o: the surface coordinates (u, v) (mm, before the texture's own
-    motion), the unit normal n and the gradients of u and v along the surface (gu, gv: world vectors in the
-    tangent plane, so that du = gu . dp for a displacement dp on the surface). obj_geom: the geometry at the
-    frame's time (meshes: at time 0, moved by obj_motion * time)."""
+    """:func:`surface_frame` of planes, rectangles and discs. At the hit point h (world mm) of object o: the surface
+    coordinates (u, v) (mm, before the texture's own motion), the unit normal n and the gradients of u and v along
+    the surface (gu, gv: world vectors in the tangent plane, so that du = gu . dp for a displacement dp on the
+    surface). obj_geom: the geometry at the frame's time (meshes: at time 0, moved by obj_motion * time)."""
     k = obj_kind[o]
     qx = hx - obj_geom[o, 0]
     qy = hy - obj_geom[o, 1]
@@ -371,7 +371,8 @@ def background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data):
 @njit(inline="always", **KERNEL)
 def material_sines(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_comp_start, comp, img_first, img_level,
         img_data):
-    """(L, A) of material m if uniform or sinusoids, seen with the footprint covariance (suu, suv, svv) (mm^2) in texture coordinates at (u, v); see :func:`material_all`."""
+    """(L, A) of material m if uniform or sinusoids, seen with the footprint covariance (suu, suv, svv) (mm^2) in
+    texture coordinates at (u, v); see :func:`material_all`."""
     if mk == M_SINES:
         L = mean
         A = 0.0
@@ -407,7 +408,8 @@ def material_procedural(m, mk, mean, u, v, suu, suv, svv, widen, mat_par, mat_co
         ca, sa = math.cos(mat_par[m, 1]), math.sin(mat_par[m, 1])
         x = (u * ca + v * sa) / mat_par[m, 0] + mat_par[m, 3]
         sx = math.sqrt(max(0.0, ca * ca * suu + 2.0 * ca * sa * suv + sa * sa * svv)) / mat_par[m, 0]
-        A = mean * mat_par[m, 2] * (4.0 / math.pi) * math.exp(-2.0 * math.pi ** 2 * sx * sx * widen) if widen > 0.0 else 0.0
+        A = (mean * mat_par[m, 2] * (4.0 / math.pi) * math.exp(-2.0 * math.pi ** 2 * sx * sx * widen)
+             if widen > 0.0 else 0.0)
         return mean * (1.0 + mat_par[m, 2] * square_wave_filtered(x, sx)), A
     return mean, 0.0
 
@@ -565,6 +567,13 @@ def _near_small(px, py, pz, ax, ay, az, sigma, small, spheres, obj_kind, obj_geo
 
 
 @njit(inline="always", **KERNEL)
+def _direction(tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2):
+    """Ray k of a rule's exponential-map table tab about a receptor: its axis a and tangent basis (f, g), world."""
+    return (tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0, tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1,
+            tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2)
+
+
+@njit(inline="always", **KERNEL)
 def _surface_id(o, dz, bg_kind):
     """The surface a cast met, for telling surfaces apart: the object, or -1 for the background, -2 below the
     sky's horizon (another surface)."""
@@ -575,13 +584,14 @@ def _surface_id(o, dz, bg_kind):
 
 @njit(**KERNEL)
 def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cell_rows, cell_nb_start, cell_nb, c0,
-                 nc, trust, s, cell_s, kstart,
-                 active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
-                 img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par):
+                 nc, trust, s, cell_s, kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind,
+                 mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box,
+                 bvh_meta, bg_kind, bg_par):
     """A dense rule's sum (the luminance of its rays in tab, footprint s, summed) by its cells c0 .. c0 + nc - 1
-    (:func:`dense_rule_tables`): every ray cast, but a cell whose rays and centre all meet one surface shaded once,
-    at its centre with the footprint cell_s[c] of its rays' spread, for all its rays; a cell an edge crosses shaded
-    ray by ray."""
+    (:func:`dense_rule_tables`): a cell whose rays and centre all meet one surface shaded once, at its centre with
+    the footprint cell_s[c] of its rays' spread, for all its rays; a cell an edge crosses shaded ray by ray. Every
+    centre is cast; a cell's rays are cast unless trust holds and the centres of the cell and of all its neighbours
+    (cell_nb[cell_nb_start[c]:cell_nb_start[c + 1]]) meet one surface (the cell is then taken as on it)."""
     bt = stack_f64(MAX_CELL)
     bb1 = stack_f64(MAX_CELL)
     bb2 = stack_f64(MAX_CELL)
@@ -597,9 +607,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
     csid = stack_i64(MAX_CELLS)
     for q in range(nc):
         c = c0 + q
-        dx = cell_tab[c, 0] * a0 + cell_tab[c, 1] * f0 + cell_tab[c, 2] * g0
-        dy = cell_tab[c, 0] * a1 + cell_tab[c, 1] * f1 + cell_tab[c, 2] * g1
-        dz = cell_tab[c, 0] * a2 + cell_tab[c, 1] * f2 + cell_tab[c, 2] * g2
+        dx, dy, dz = _direction(cell_tab, c, a0, a1, a2, f0, f1, f2, g0, g1, g2)
         t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                      obj_motion, tri_v, bvh_box, bvh_meta)
         ct[q] = t
@@ -610,9 +618,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
         csid[q] = _surface_id(o, dz, bg_kind)
     acc = 0.0
     for c in range(c0, c0 + nc):
-        dx = cell_tab[c, 0] * a0 + cell_tab[c, 1] * f0 + cell_tab[c, 2] * g0
-        dy = cell_tab[c, 0] * a1 + cell_tab[c, 1] * f1 + cell_tab[c, 2] * g1
-        dz = cell_tab[c, 0] * a2 + cell_tab[c, 1] * f2 + cell_tab[c, 2] * g2
+        dx, dy, dz = _direction(cell_tab, c, a0, a1, a2, f0, f1, f2, g0, g1, g2)
         tc, oc, tric, b1c, b2c = ct[c - c0], co[c - c0], ctri[c - c0], cb1[c - c0], cb2[c - c0]
         sid = csid[c - c0]
         vouched = trust
@@ -628,9 +634,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
             pure = True
             for q in range(n):
                 k = k0 + q
-                ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
-                ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
-                ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+                ex, ey, ez = _direction(tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
                 t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], ex, ey, ez, time, kstart, active, obj_geom, obj_int,
                                              obj_motion, tri_v, bvh_box, bvh_meta)
                 bt[q] = t
@@ -651,9 +655,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
             continue
         for q in range(n):
             k = k0 + q
-            ex = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
-            ey = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
-            ez = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
+            ex, ey, ez = _direction(tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
             if bo[q] < 0:
                 acc += background(ex, ey, ez, s, bg_kind, bg_par, img_first, img_level, img_data)
             else:
@@ -685,20 +687,21 @@ def _cull(p, a0, a1, a2, cos_cone, spheres, active):
 
 
 @njit(**KERNEL)
-def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab,
-                 chirp_tab, dense_tab, dense_rules, cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s, small, spheres,
-                 cos_cone, amp_tol,
-                 tratio_max, kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
-                 img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par, out, tiers):
+def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab, chirp_tab, dense_tab, dense_rules,
+                 cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s, small, spheres, cos_cone, amp_tol, tratio_max,
+                 kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par,
+                 mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind,
+                 bg_par, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
-    tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP or TIER_DENSE).
+    tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP, or TIER_DENSE + the dense rule's index).
 
     axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
     frame; sigma (rad); grid_tab (G, 3), grid_w (G,): the one-surface rule (exponential-map table, weights);
-    probe_tab (P, 3): the probes; chirp_tab (C, 3), dense_tab (D, 3): the chirp and dense rules (equal weights;
-    dense_tab the dense rules one after another, dense_rules (J, 4) their first row, rays, footprint (rad) and the
-    largest jump (luminance) each takes, finest first);
-    small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); amp_tol:
+    probe_tab (P, 3): the probes; chirp_tab (C, 3): the chirp rule (equal weights); dense_tab, dense_rules,
+    cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s: the dense rules and their cells (:func:`dense_rule_tables`);
+    small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); cos_cone: the
+    cosine of the rules' widest ray from a receptor's axis; active (objects,) int64: the kernel's scratch for the
+    objects each receptor's rays may meet (``_cull``); amp_tol:
     the texture amplitude (luminance) below which a surface's texture, blurred by the whole acceptance, is too
     faint to need more than the one-surface rule; tratio_max: the largest ratio of the rays' distances on one
     surface the one-surface rule takes with a texture above amp_tol (else the chirp rule)."""
@@ -728,16 +731,13 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         amp = 0.0
         acc = 0.0
         for k in range(G):
-            dx = grid_tab[k, 0] * a0 + grid_tab[k, 1] * f0 + grid_tab[k, 2] * g0
-            dy = grid_tab[k, 0] * a1 + grid_tab[k, 1] * f1 + grid_tab[k, 2] * g1
-            dz = grid_tab[k, 0] * a2 + grid_tab[k, 1] * f2 + grid_tab[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion,
-                                     tri_v, bvh_box, bvh_meta)
-            if o < 0 and bg_kind == BG_SKY and dz < 0.0:
-                o = -2  # the sky's horizon is an edge: below it the background is another surface
+            dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                         obj_motion, tri_v, bvh_box, bvh_meta)
+            sid = _surface_id(o, dz, bg_kind)  # the sky's horizon is an edge: below it, another surface
             if k == 0:
-                first = o
-            elif o != first:
+                first = sid
+            elif sid != first:
                 simple = False
                 break
             if o < 0:
@@ -756,14 +756,10 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         chirp = simple and amp > amp_tol and tmax > tratio_max * tmin
         if simple:
             for k in range(P):
-                dx = probe_tab[k, 0] * a0 + probe_tab[k, 1] * f0 + probe_tab[k, 2] * g0
-                dy = probe_tab[k, 0] * a1 + probe_tab[k, 1] * f1 + probe_tab[k, 2] * g1
-                dz = probe_tab[k, 0] * a2 + probe_tab[k, 1] * f2 + probe_tab[k, 2] * g2
+                dx, dy, dz = _direction(probe_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
                 t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                          obj_motion, tri_v, bvh_box, bvh_meta)
-                if o < 0 and bg_kind == BG_SKY and dz < 0.0:
-                    o = -2
-                if o != first:
+                if _surface_id(o, dz, bg_kind) != first:
                     simple = False
                     break
         if simple and small.shape[0] > 0:
@@ -775,68 +771,58 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
             tiers[i] = TIER_SURFACE
             continue
         if simple:
-            r0, nr, sr, tier = 0, chirp_tab.shape[0], CHIRP_FOOTPRINT * sigma, TIER_CHIRP
-        else:
-            # the jump an edge here can make: the spread of the grid's and probes' luminance, each widened by its
-            # texture's amplitude at the finest dense footprint; the dense rule's edge error grows with the jump
-            # and falls with its rays, so a faint edge takes a smaller rule (DENSE_RULES)
-            lo = INF
-            hi = -INF
-            for k in range(G + P):
-                if k < G:
-                    e0, e1, e2 = grid_tab[k, 0], grid_tab[k, 1], grid_tab[k, 2]
-                else:
-                    e0, e1, e2 = probe_tab[k - G, 0], probe_tab[k - G, 1], probe_tab[k - G, 2]
-                dx = e0 * a0 + e1 * f0 + e2 * g0
-                dy = e0 * a1 + e1 * f1 + e2 * g1
-                dz = e0 * a2 + e1 * f2 + e2 * g2
+            # the chirp rule
+            sr = CHIRP_FOOTPRINT * sigma
+            acc = 0.0
+            for k in range(chirp_tab.shape[0]):
+                dx, dy, dz = _direction(chirp_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
                 t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                              obj_motion, tri_v, bvh_box, bvh_meta)
                 if o < 0:
-                    L = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
-                    A = 0.0
+                    acc += background(dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
                 else:
-                    L, A = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen_fine, time,
-                                     obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par,
-                                     mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv)
-                lo = min(lo, L - A)
-                hi = max(hi, L + A)
-            j = 0
-            while j + 1 < dense_rules.shape[0] and hi - lo <= dense_rules[j + 1, 3]:
-                j += 1
-            r0, nr, sr = int(dense_rules[j, 0]), int(dense_rules[j, 1]), dense_rules[j, 2]
-            tier = TIER_DENSE + j
-        if not simple:
-            # neighbours vouch for a cell in the full rule only (its 64 cells; the coarser rules' cells are too
-            # wide for it), and not near a small object (a stem may pass between the centres)
-            trust = j == 0
-            for q in range(small.shape[0]):
-                if active[small[q]] != 0:
-                    trust = False
-            out[i] = _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, dense_tab, cell_tab, cell_rows,
-                                  cell_nb_start, cell_nb, int(dense_rules[j, 4]), int(dense_rules[j, 5]), trust, sr,
-                                  cell_s, kstart, active, obj_kind,
-                                  obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
-                                  comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind,
-                                  bg_par) / nr
-            tiers[i] = tier
+                    acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 0.0, time, obj_kind,
+                                     obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                                     img_first, img_level, img_data, tri_v, tri_uv)[0]
+            out[i] = acc / chirp_tab.shape[0]
+            tiers[i] = TIER_CHIRP
             continue
-        rule = chirp_tab if simple else dense_tab
-        acc = 0.0
-        for k in range(r0, r0 + nr):
-            dx = rule[k, 0] * a0 + rule[k, 1] * f0 + rule[k, 2] * g0
-            dy = rule[k, 0] * a1 + rule[k, 1] * f1 + rule[k, 2] * g1
-            dz = rule[k, 0] * a2 + rule[k, 1] * f2 + rule[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion,
-                                      tri_v, bvh_box, bvh_meta)
-            if o < 0:
-                acc += background(dx, dy, dz, sr, bg_kind, bg_par, img_first, img_level, img_data)
+        # a dense rule: the jump an edge here can make is the spread of the grid's and probes' luminance, each
+        # widened by its texture's amplitude at the finest dense footprint; the dense rule's edge error grows with
+        # the jump and falls with its rays, so a faint edge takes a smaller rule (DENSE_RULES)
+        lo = INF
+        hi = -INF
+        for k in range(G + P):
+            if k < G:
+                dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
             else:
-                acc += shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], sr, 0.0, time,
-                                 obj_kind, obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start,
-                                 comp, img_first, img_level, img_data, tri_v, tri_uv)[0]
-        out[i] = acc / nr
-        tiers[i] = tier
+                dx, dy, dz = _direction(probe_tab, k - G, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                         obj_motion, tri_v, bvh_box, bvh_meta)
+            if o < 0:
+                L = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
+                A = 0.0
+            else:
+                L, A = shade_hit(o, tri, b1, b2, t, dx, dy, dz, p[0], p[1], p[2], s, widen_fine, time, obj_kind,
+                                 obj_geom, obj_mat, obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp,
+                                 img_first, img_level, img_data, tri_v, tri_uv)
+            lo = min(lo, L - A)
+            hi = max(hi, L + A)
+        j = 0
+        while j + 1 < dense_rules.shape[0] and hi - lo <= dense_rules[j + 1, 3]:
+            j += 1
+        # neighbours vouch for a cell in the full rule only (its 64 cells; the coarser rules' cells are too wide
+        # for it), and not near a small object (a stem may pass between the centres)
+        trust = j == 0
+        for q in range(small.shape[0]):
+            if active[small[q]] != 0:
+                trust = False
+        out[i] = _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, dense_tab, cell_tab, cell_rows,
+                              cell_nb_start, cell_nb, int(dense_rules[j, 4]), int(dense_rules[j, 5]), trust,
+                              dense_rules[j, 2], cell_s, kstart, active, obj_kind, obj_geom, obj_int, obj_mat,
+                              obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
+                              img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par) / dense_rules[j, 1]
+        tiers[i] = TIER_DENSE + j
     return out
 
 
@@ -859,11 +845,9 @@ def render_dense(p, R, time, axes, tan1, tan2, tab, w, s, kstart, active, obj_ki
         g2 = R[2, 0] * tan2[i, 0] + R[2, 1] * tan2[i, 1] + R[2, 2] * tan2[i, 2]
         acc = 0.0
         for k in range(tab.shape[0]):
-            dx = tab[k, 0] * a0 + tab[k, 1] * f0 + tab[k, 2] * g0
-            dy = tab[k, 0] * a1 + tab[k, 1] * f1 + tab[k, 2] * g1
-            dz = tab[k, 0] * a2 + tab[k, 1] * f2 + tab[k, 2] * g2
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion, tri_v,
-                                      bvh_box, bvh_meta)
+            dx, dy, dz = _direction(tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                         obj_motion, tri_v, bvh_box, bvh_meta)
             if o < 0:
                 acc += w[k] * background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
             else:
@@ -882,8 +866,8 @@ def trace_rays(p, dirs, s, time, kstart, active, obj_kind, obj_geom, obj_int, ob
     """The luminance along each ray dirs (m, 3) (unit, world) from p (3,) mm, footprint s (rad): out (m,)."""
     for k in range(dirs.shape[0]):
         dx, dy, dz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
-        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int, obj_motion, tri_v,
-                                   bvh_box, bvh_meta)
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                     obj_motion, tri_v, bvh_box, bvh_meta)
         if o < 0:
             out[k] = background(dx, dy, dz, s, bg_kind, bg_par, img_first, img_level, img_data)
         else:
@@ -902,11 +886,13 @@ def probe_offsets() -> np.ndarray:
 
 def dense_rule_tables(sigma: float, span: float):
     """The dense rules of DENSE_RULES for an acceptance of std sigma (rad) in a world of luminance range span, as
-    :func:`render_frame` takes them: ``(tab, rules, cell_tab, cell_rows, cell_s)``. tab (D, 3): every rule's rays
+    :func:`render_frame` takes them: ``(tab, rules, cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s)``. tab
+    (D, 3): every rule's rays
     (exponential-map table), one rule after another, each sorted by cell; rules (J, 6): per rule its first row,
     rays, footprint (rad), the largest jump (luminance) it takes, its first cell and its cells; the cells (a rule's
     rays grouped by the nearest point of a sunflower of rays / RAYS_PER_CELL points): cell_tab (C, 3) their centres
-    (their rays' centroids), cell_rows (C, 2) their rows of tab, cell_s (C,) their footprints (rad: their rays'
+    (their rays' centroids), cell_rows (C, 2) their rows of tab, cell_nb[cell_nb_start[c]:cell_nb_start[c + 1]]
+    the neighbours of cell c (Delaunay, among its rule's centres), cell_s (C,) their footprints (rad: their rays'
     spread, isotropic, with the rays' own footprint)."""
     from scipy.spatial import Delaunay
 
@@ -1013,7 +999,8 @@ class WorldRenderer:
     def kernel_args(self, time_ms: float = 0.0) -> tuple:
         """The world's arrays in the kernels' order, at time_ms."""
         g, _ = self._at(time_ms)
-        return (self.kstart, self.all_active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion) + self._rest
+        return ((self.kstart, self.all_active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion)
+                + self._rest)
 
     def render(self, p_W_mm, R_WE, time_ms: float = 0.0, out: np.ndarray | None = None) -> np.ndarray:
         """Receptor values (n,) into out (default a new array)."""
@@ -1023,11 +1010,10 @@ class WorldRenderer:
         g, sp = self._at(float(time_ms))
         small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
         return render_frame(p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
-                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules, self.cell_tab,
-                            self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s, small, sp, self.cos_cone,
-                            self.amp_tol,
-                            TRATIO_MAX, self.kstart, self.active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
-                            *self._rest, out, self.tiers)
+                            self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules,
+                            self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s, small, sp,
+                            self.cos_cone, self.amp_tol, TRATIO_MAX, self.kstart, self.active, self.obj_kind, g,
+                            self.obj_int, self.obj_mat, self.obj_motion, *self._rest, out, self.tiers)
 
     def luminance(self, p_W_mm, dirs_W, s_rad: float = 0.0, time_ms: float = 0.0) -> np.ndarray:
         """The world's luminance along rays dirs_W (m, 3) (unit, world) from p_W_mm, each pre-filtered by an angular

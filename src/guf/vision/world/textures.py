@@ -951,7 +951,6 @@ def checker_filtered_cov(x, y, a, b, c):
         return square_wave_filtered(x, sa) * (1.0 if y - math.floor(y) < 0.5 else -1.0)
     if not near_x:
         return (1.0 if x - math.floor(x) < 0.5 else -1.0) * square_wave_filtered(y, sc)
-    lam_min = 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
     det = a * c - b * b
     # the cheaper of two exact sums: the Fourier series, ~ pi T / (4 sqrt(det)) terms above exp(-2 pi^2 T) in
     # ~ sqrt(T c / det) runs along n (a few ns a term by recurrence, ~60 ns to start a run), cheap unless the
