@@ -455,3 +455,28 @@ def test_the_filtered_checker_is_its_series_near_corners():
         x, y = 0.5 * rng.integers(0, 2) + rng.normal(0, 0.05), 0.5 * rng.integers(0, 2) + rng.normal(0, 0.05)
         worst = max(worst, abs(T.checker_filtered_cov(x, y, a, b, c) - _checker_series(x, y, a, b, c)))
     assert worst < 1e-4
+
+
+def test_the_checker_by_mehler_series_is_the_exact_blur():
+    """textures._checker_mehler (the checker near a corner for footprints to MEHLER_SMAX period and correlations
+    in the checker's axes to MEHLER_RHO) against two other exact sums: the Fourier series term by term, cut at
+    exp(-30) (footprints of 0.02 period and more, where 400 harmonics reach that cut), and the conditional
+    integral (Gauss-Legendre pieces, ~1e-9): within 3e-6 of the amplitude; and checker_filtered_cov takes it
+    there."""
+    rng = np.random.default_rng(7)
+    worst_series = worst_cond = 0.0
+    for k in range(400):
+        sa = 10 ** rng.uniform(-2.5, math.log10(T.MEHLER_SMAX))
+        sc = min(T.MEHLER_SMAX, sa * 10 ** rng.uniform(-0.5, 0.5))
+        rho = rng.uniform(-T.MEHLER_RHO, T.MEHLER_RHO)
+        x, y = 0.5 * rng.integers(-4, 4) + rng.normal(0, 2 * sa), 0.5 * rng.integers(-4, 4) + rng.normal(0, 2 * sc)
+        a, b, c = sa * sa, rho * sa * sc, sc * sc
+        v = T._checker_mehler(x, y, sa, sc, rho)
+        assert abs(T.checker_filtered_cov(x, y, a, b, c) - v) < 1e-14 or abs(x - round(2 * x) / 2) > 6 * sa \
+            or abs(y - round(2 * y) / 2) > 6 * sc
+        cond = (T._checker_conditional(x, y, sa, sc, rho) if sa >= sc else T._checker_conditional(y, x, sc, sa, rho))
+        worst_cond = max(worst_cond, abs(v - cond))
+        if min(sa, sc) >= 0.02:
+            worst_series = max(worst_series, abs(v - _checker_series(x, y, a, b, c, cut=30.0)))
+    assert worst_cond < 3e-6
+    assert worst_series < 3e-6

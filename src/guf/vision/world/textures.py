@@ -927,12 +927,103 @@ def _checker_conditional(x, y, sx, sy, rho):
     return tot / (sx * math.sqrt(2.0 * math.pi))
 
 
+#: the Mehler series of the checker (``_checker_mehler``): used where the footprint's correlation in the checker's
+#: axes is at most MEHLER_RHO and its larger std at most MEHLER_SMAX periods (beyond, the Fourier series is cheap);
+#: summed until the bound on the rest falls below MEHLER_TOL (amplitude 1); at most MEHLER_TERMS terms
+MEHLER_RHO, MEHLER_SMAX, MEHLER_TOL, MEHLER_TERMS = 0.6, 0.2, 1e-6, 48
+_MEHLER_BUF = 49  # MEHLER_TERMS + 1: a literal for the stack buffers
+_MEHLER_EDGES = 8  # the most edges within 8.5 MEHLER_SMAX of a point (two a period)
+#: 1.0865 / sqrt(2 pi) times a step of 2: the bound on |step He_m(z) phi(z)| / sqrt(m!) exp(-z^2 / 4) (Cramer)
+_HERMITE_BOUND = 2.0 * 1.0865 / math.sqrt(2.0 * math.pi)
+
+
+@njit(inline="always", **KERNEL)
+def _edge_weights(x, s, Z, Q):
+    """The square wave's edges within 8.5 s of x: their z = (x - e) / s into Z, their step (+-2) times phi(z) into
+    Q; returns (count, B), B = _HERMITE_BOUND times the sum of exp(-z^2 / 4) (so that the edges' sum of
+    step He_m(z) phi(z) is at most B sqrt(m!) in size, Cramer's bound). Edges beyond 8.5 s are left out (their
+    share of any term below 2e-8 of its bound)."""
+    u = x - math.floor(x)
+    w = 8.5 * s
+    k0 = int(math.ceil(2.0 * (u - w)))
+    k1 = int(math.floor(2.0 * (u + w)))
+    inv = 1.0 / s
+    bound = 0.0
+    m = 0
+    for k in range(k0, min(k1, k0 + _MEHLER_EDGES - 1) + 1):  # (at most _MEHLER_EDGES for s <= MEHLER_SMAX)
+        z = (u - 0.5 * k) * inv
+        q = math.exp(-0.25 * z * z)
+        bound += q
+        Z[m] = z
+        Q[m] = (2.0 if (k & 1) == 0 else -2.0) * q * q * 0.3989422804014327
+        m += 1
+    return m, _HERMITE_BOUND * bound
+
+
+@njit(inline="always", **KERNEL)
+def _edge_hermite(Z, Q, m, n_terms, D):
+    """D[n] (n = 1 .. n_terms) = the sum over the m edges (:func:`_edge_weights`) of step He_{n-1}(z) phi(z): up
+    to the sign (-1)^(n-1), s^n times the n-th derivative of the filtered square wave."""
+    for n in range(n_terms + 1):
+        D[n] = 0.0
+    for j in range(m):
+        z = Z[j]
+        ph = Q[j]
+        h0 = 1.0
+        h1 = z
+        D[1] += ph
+        if n_terms >= 2:
+            D[2] += ph * z
+        for n in range(3, n_terms + 1):
+            h2 = z * h1 - (n - 2) * h0  # He_{n-1} = z He_{n-2} - (n - 2) He_{n-3}
+            D[n] += ph * h2
+            h0 = h1
+            h1 = h2
+
+
+@njit(**KERNEL)
+def _checker_mehler(x, y, sa, sc, rho):
+    """The checkerboard sq(x) sq(y) blurred by the Gaussian of stds sa, sc (periods, <= MEHLER_SMAX) and
+    correlation rho (|rho| < 1) by Mehler's expansion: E[sq(X) sq(Y)] = sum over n of rho^n / n! (sa^n S_x^(n))
+    (sc^n S_y^(n)), S the filtered square waves (:func:`square_wave_filtered`) and S^(n) their derivatives (sums
+    over the edges of Hermite functions). Term n is at most |rho|^n / n Bx By in size (:func:`_edge_weights`), so
+    the series stops at the first n whose geometric tail of that bound is below MEHLER_TOL."""
+    out = square_wave_filtered(x, sa) * square_wave_filtered(y, sc)
+    ar = abs(rho)
+    if ar < 1e-300:
+        return out
+    Zx = stack_f64(_MEHLER_EDGES)
+    Qx = stack_f64(_MEHLER_EDGES)
+    Zy = stack_f64(_MEHLER_EDGES)
+    Qy = stack_f64(_MEHLER_EDGES)
+    mx, Bx = _edge_weights(x, sa, Zx, Qx)
+    my, By = _edge_weights(y, sc, Zy, Qy)
+    c = Bx * By / (1.0 - ar)
+    n_terms = 1
+    r = ar * ar
+    while n_terms < MEHLER_TERMS and c * r / (n_terms + 1) >= MEHLER_TOL:
+        n_terms += 1
+        r *= ar
+    Dx = stack_f64(_MEHLER_BUF)
+    Dy = stack_f64(_MEHLER_BUF)
+    _edge_hermite(Zx, Qx, mx, n_terms, Dx)
+    _edge_hermite(Zy, Qy, my, n_terms, Dy)
+    r = 1.0
+    fact = 1.0
+    for n in range(1, n_terms + 1):
+        r *= rho
+        fact *= n
+        out += r / fact * Dx[n] * Dy[n]
+    return out
+
+
 @njit(**KERNEL)
 def checker_filtered_cov(x, y, a, b, c):
     """The +-1 checkerboard sq(x) sq(y) (periods; sq of :func:`square_wave_filtered`) convolved with the Gaussian
     of covariance [[a, b], [b, c]] (periods^2) at (x, y): far from every edge (6 marginal std) the square's sign;
-    near edges of one direction only, that direction's filtered square wave; near a corner, the cheaper by
-    estimate of the Fourier series of ``_checker_fourier`` (exact: its cut is exp(-13)) and the integral of
+    near edges of one direction only, that direction's filtered square wave; near a corner, Mehler's series
+    (``_checker_mehler``, to 1e-6) where the footprint is at most MEHLER_SMAX periods and its correlation in the
+    checker's axes at most MEHLER_RHO, else the cheaper by estimate of the Fourier series of ``_checker_fourier`` (exact: its cut is exp(-13)) and the integral of
     ``_checker_conditional`` (or the product of the filtered square waves, uncorrelated). Measured against the
     series at 3000 random points and footprints a regime (major std; amplitude 1): 2e-7 at 0.003-0.03 period and
     aspect to 1:10, 4e-5 at 0.03-0.3 period and aspect to 1:20, 2e-3 at aspect 1:20-1:100, 4e-3 at 0.1-10 periods
@@ -951,6 +1042,10 @@ def checker_filtered_cov(x, y, a, b, c):
         return square_wave_filtered(x, sa) * (1.0 if y - math.floor(y) < 0.5 else -1.0)
     if not near_x:
         return (1.0 if x - math.floor(x) < 0.5 else -1.0) * square_wave_filtered(y, sc)
+    # a footprint smaller than a fifth of a period and not strongly correlated in the checker's axes: Mehler's
+    # series (a few hundred ns; the Fourier series and the conditional integral took 1.7 and 5.7 us here)
+    if sa > 0.0 and sc > 0.0 and max(sa, sc) <= MEHLER_SMAX and abs(b) <= MEHLER_RHO * sa * sc:
+        return _checker_mehler(x, y, sa, sc, b / (sa * sc))
     det = a * c - b * b
     # the cheaper of two exact sums: the Fourier series, ~ pi T / (4 sqrt(det)) terms above exp(-2 pi^2 T) in
     # ~ sqrt(T c / det) runs along n (a few ns a term by recurrence, ~60 ns to start a run), cheap unless the
