@@ -269,6 +269,55 @@ def test_a_fainter_edge_takes_a_smaller_dense_rule_at_the_same_error():
     assert worst["dense"][1] < 0.01, worst
 
 
+def test_a_cell_cleared_of_small_objects_meets_none_of_them():
+    """_small_cones and _cone_clear (which dense cells neighbours may vouch for near small objects): a cone declared
+    clear of a post, a stem or a bush meets none of its surface (dense rays in the cone, cast at that object
+    alone, all miss), and the test is not vacuous (cones near the objects are refused, some of them hit)."""
+    from guf.vision.world.presets import preset_world
+
+    w = preset_world("meadow")
+    ren = wr.WorldRenderer(EYE, w)
+    g, sp = ren._at(0.0)
+    rng = np.random.default_rng(5)
+    P, _ = w.random_poses(6, 8, 60.0)
+    cleared = refused = refused_hit = 0
+    for p in P:
+        small = np.flatnonzero(ren.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
+        for o in small[rng.permutation(len(small))[:6]]:
+            active = np.zeros(len(ren.obj_kind), np.int64)
+            active[o] = 1
+            cones = np.zeros((len(ren.obj_kind), 12))
+            ns = wr._small_cones(p, small, active, sp, ren.obj_kind, g, cones)
+            assert ns == 1
+            for _ in range(8):
+                # a cone aimed near the object: its axis within a few degrees of a point of it
+                v = sp[o, :3] + rng.normal(size=3) * sp[o, 3] - p
+                c = v / np.linalg.norm(v) + rng.normal(size=3) * 0.08
+                c /= np.linalg.norm(c)
+                half = rng.uniform(0.005, 0.06)
+                clear = wr._cone_clear(*c, math.cos(half), math.sin(half), cones, ns)
+                # rays filling the cone (uniform over its cap), at the object alone
+                t1 = np.cross(c, [0.0, 0.0, 1.0] if abs(c[2]) < 0.9 else [1.0, 0.0, 0.0])
+                t1 /= np.linalg.norm(t1)
+                t2 = np.cross(c, t1)
+                r = half * np.sqrt(rng.uniform(size=400))
+                th = rng.uniform(0, 2 * math.pi, 400)
+                dirs = (np.cos(r)[:, None] * c + (np.sin(r) * np.cos(th))[:, None] * t1
+                        + (np.sin(r) * np.sin(th))[:, None] * t2)
+                hits = 0
+                for d in dirs:
+                    hits += wr.cast_all(p[0], p[1], p[2], d[0], d[1], d[2], 0.0, ren.kstart, active, g,
+                                        ren.obj_int, ren.obj_motion, ren.arrays.tri_v, ren.arrays.bvh_box,
+                                        ren.arrays.bvh_meta)[1] == o
+                if clear:
+                    cleared += 1
+                    assert hits == 0
+                else:
+                    refused += 1
+                    refused_hit += hits > 0
+    assert cleared > 100 and refused > 30 and refused_hit > 20, (cleared, refused, refused_hit)
+
+
 def test_culling_objects_outside_a_receptors_cone_changes_nothing():
     """The kernel casts each receptor's rays only at the objects whose bounding sphere comes within the rules'
     cone of its axis: renders bit for bit the same as casting at every object (the meadow's 30 objects, at random

@@ -584,21 +584,23 @@ def _surface_id(o, dz, bg_kind):
 
 @njit(**KERNEL)
 def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cell_rows, cell_nb_start, cell_nb, c0,
-                 nc, trust, s, cell_s, kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind,
+                 nc, trust, cell_ok, s, cell_s, kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind,
                  mat_mean, mat_par, mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box,
                  bvh_meta, bg_kind, bg_par):
     """A dense rule's sum (the luminance of its rays in tab, footprint s, summed) by its cells c0 .. c0 + nc - 1
     (:func:`dense_rule_tables`): a cell whose rays and centre all meet one surface shaded once, at its centre with
     the footprint cell_s[c] of its rays' spread, for all its rays; a cell an edge crosses shaded ray by ray. Every
-    centre is cast; a cell's rays are cast unless trust holds and the centres of the cell and of all its neighbours
-    (cell_nb[cell_nb_start[c]:cell_nb_start[c + 1]]) meet one surface (the cell is then taken as on it)."""
+    centre is cast; a cell's rays are cast unless trust holds, the cell is clear of every small object (cell_ok[c -
+    c0] != 0) and the centres of the cell and of all its neighbours (cell_nb[cell_nb_start[c]:cell_nb_start[c + 1]])
+    meet one surface (the cell is then taken as on it)."""
     bt = stack_f64(MAX_CELL)
     bb1 = stack_f64(MAX_CELL)
     bb2 = stack_f64(MAX_CELL)
     bo = stack_i64(MAX_CELL)
     btri = stack_i64(MAX_CELL)
     # the cells' centres first: a cell whose centre and every neighbour's centre meet one surface is taken as lying
-    # on it (when trust: no small object near), its centre shaded once; the others are checked ray by ray
+    # on it (when trust, and no small object's bounding cone meets the cell's), its centre shaded once; the others
+    # are checked ray by ray
     ct = stack_f64(MAX_CELLS)
     cb1 = stack_f64(MAX_CELLS)
     cb2 = stack_f64(MAX_CELLS)
@@ -621,7 +623,7 @@ def _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, tab, cell_tab, cel
         dx, dy, dz = _direction(cell_tab, c, a0, a1, a2, f0, f1, f2, g0, g1, g2)
         tc, oc, tric, b1c, b2c = ct[c - c0], co[c - c0], ctri[c - c0], cb1[c - c0], cb2[c - c0]
         sid = csid[c - c0]
-        vouched = trust
+        vouched = trust and cell_ok[c - c0] != 0
         if vouched:
             for m in range(cell_nb_start[c], cell_nb_start[c + 1]):
                 if csid[cell_nb[m] - c0] != sid:
@@ -686,19 +688,116 @@ def _cull(p, a0, a1, a2, cos_cone, spheres, active):
         active[q] = 1 if (vx * a0 + vy * a1 + vz * a2) / d >= cos_cone * math.sqrt(1.0 - sa * sa) - sin_cone * sa else 0
 
 
+@njit(inline="always", **KERNEL)
+def _small_cones(p, small, active, spheres, obj_kind, obj_geom, cones):
+    """The cones, seen from the eye at p, that hold each active small object, into cones' first rows (returned:
+    how many): a finite cylinder by the arc of its axis segment widened by its angular radius at its nearest
+    point (kind 1: the ends' directions e1, e2, the arc's unit normal, the widening's cos and sin), any other
+    by its bounding sphere (kind 0: the direction to its centre, the cone's cos and sin)."""
+    ns = 0
+    for q in range(small.shape[0]):
+        o = small[q]
+        if active[o] == 0:
+            continue
+        if obj_kind[o] == K_CYLINDER:
+            bx = obj_geom[o, 0] - p[0]
+            by = obj_geom[o, 1] - p[1]
+            bz = obj_geom[o, 2] - p[2]
+            h = obj_geom[o, 13]
+            ex, ey, ez = bx + h * obj_geom[o, 3], by + h * obj_geom[o, 4], bz + h * obj_geom[o, 5]
+            # the eye's nearest point on the axis segment
+            tq = min(h, max(0.0, -(bx * obj_geom[o, 3] + by * obj_geom[o, 4] + bz * obj_geom[o, 5])))
+            qx, qy, qz = bx + tq * obj_geom[o, 3], by + tq * obj_geom[o, 4], bz + tq * obj_geom[o, 5]
+            dmin = math.sqrt(qx * qx + qy * qy + qz * qz)
+            n1 = math.sqrt(bx * bx + by * by + bz * bz)
+            n2 = math.sqrt(ex * ex + ey * ey + ez * ez)
+            nx = by * ez - bz * ey
+            ny = bz * ex - bx * ez
+            nz = bx * ey - by * ex
+            nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if dmin > obj_geom[o, 12] and nn > 1e-12 * n1 * n2:
+                sb = obj_geom[o, 12] / dmin
+                cones[ns, 0] = 1.0
+                cones[ns, 1] = bx / n1
+                cones[ns, 2] = by / n1
+                cones[ns, 3] = bz / n1
+                cones[ns, 4] = ex / n2
+                cones[ns, 5] = ey / n2
+                cones[ns, 6] = ez / n2
+                cones[ns, 7] = nx / nn
+                cones[ns, 8] = ny / nn
+                cones[ns, 9] = nz / nn
+                cones[ns, 10] = math.sqrt(1.0 - sb * sb)
+                cones[ns, 11] = sb
+                ns += 1
+                continue
+        vx = spheres[o, 0] - p[0]
+        vy = spheres[o, 1] - p[1]
+        vz = spheres[o, 2] - p[2]
+        dd = math.sqrt(vx * vx + vy * vy + vz * vz)
+        sa = min(1.0, spheres[o, 3] / dd)
+        cones[ns, 0] = 0.0
+        cones[ns, 1] = vx / dd
+        cones[ns, 2] = vy / dd
+        cones[ns, 3] = vz / dd
+        cones[ns, 10] = math.sqrt(1.0 - sa * sa)
+        cones[ns, 11] = sa
+        ns += 1
+    return ns
+
+
+@njit(inline="always", **KERNEL)
+def _cone_clear(cx, cy, cz, ca, sa, cones, ns):
+    """Whether the cone of axis c (unit) and half-angle of cos ca, sin sa misses every cone of cones[:ns]
+    (:func:`_small_cones`): the angle from c to the other's axis (a direction, or an arc of a great circle) exceeds
+    the sum of the half-angles."""
+    for m in range(ns):
+        cb = cones[m, 10]
+        sb = cones[m, 11]
+        cs = ca * cb - sa * sb  # cos and sin of the sum of the half-angles
+        ss = sa * cb + ca * sb
+        if ss < 0.0 or cs <= 0.0:
+            return False  # the sum reaches past pi / 2: never clear (a conservative bound)
+        if cones[m, 0] == 0.0:
+            if cx * cones[m, 1] + cy * cones[m, 2] + cz * cones[m, 3] >= cs:
+                return False
+            continue
+        # the arc from e1 to e2 on the great circle of normal n: c's nearest point on it is c's projection when
+        # that lies between the ends (angle asin |c.n|), else the nearer end
+        cn = cx * cones[m, 7] + cy * cones[m, 8] + cz * cones[m, 9]
+        px, py, pz = cx - cn * cones[m, 7], cy - cn * cones[m, 8], cz - cn * cones[m, 9]
+        # (e1 x p).n >= 0 and (p x e2).n >= 0: p between e1 and e2
+        w1 = ((cones[m, 2] * pz - cones[m, 3] * py) * cones[m, 7] + (cones[m, 3] * px - cones[m, 1] * pz) * cones[m, 8]
+              + (cones[m, 1] * py - cones[m, 2] * px) * cones[m, 9])
+        w2 = ((py * cones[m, 6] - pz * cones[m, 5]) * cones[m, 7] + (pz * cones[m, 4] - px * cones[m, 6]) * cones[m, 8]
+              + (px * cones[m, 5] - py * cones[m, 4]) * cones[m, 9])
+        if w1 >= 0.0 and w2 >= 0.0 and px * px + py * py + pz * pz > 0.0:
+            if abs(cn) <= ss:
+                return False
+            continue
+        if cx * cones[m, 1] + cy * cones[m, 2] + cz * cones[m, 3] >= cs:
+            return False
+        if cx * cones[m, 4] + cy * cones[m, 5] + cz * cones[m, 6] >= cs:
+            return False
+    return True
+
+
 @njit(**KERNEL)
 def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_tab, chirp_tab, dense_tab, dense_rules,
-                 cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s, small, spheres, cos_cone, amp_tol, tratio_max,
+                 cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s, cell_cos, cell_sin, small, spheres, cos_cone,
+                 amp_tol, tratio_max,
                  kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par,
                  mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind,
-                 bg_par, out, tiers):
+                 bg_par, cell_ok, cones, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
     tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP, or TIER_DENSE + the dense rule's index).
 
     axes, tan1, tan2 (n, 3): receptor axes and tangent bases in the eye
     frame; sigma (rad); grid_tab (G, 3), grid_w (G,): the one-surface rule (exponential-map table, weights);
     probe_tab (P, 3): the probes; chirp_tab (C, 3): the chirp rule (equal weights); dense_tab, dense_rules,
-    cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s: the dense rules and their cells (:func:`dense_rule_tables`);
+    cell_tab, cell_rows, cell_nb_start, cell_nb, cell_s: the dense rules and their cells (:func:`dense_rule_tables`),
+    cell_cos, cell_sin: the cosine and sine of each cell's half-angle (:func:`cell_half_angles`); cell_ok (cells of a
+    rule,) and cones (objects, 12): the kernel's scratch for the cells clear of every small object;
     small, spheres: the small objects (indices) and every object's bounding sphere (bounding_spheres); cos_cone: the
     cosine of the rules' widest ray from a receptor's axis; active (objects,) int64: the kernel's scratch for the
     objects each receptor's rays may meet (``_cull``); amp_tol:
@@ -812,13 +911,18 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         while j + 1 < dense_rules.shape[0] and hi - lo <= dense_rules[j + 1, 3]:
             j += 1
         # neighbours vouch for a cell in the full rule only (its 64 cells; the coarser rules' cells are too wide
-        # for it), and not near a small object (a stem may pass between the centres)
+        # for it), and only for the cells whose cone (cell_cos, cell_sin: the cosine and sine of the angle from its
+        # centre to its farthest ray) no small object's bounding cone meets (a stem may pass between the centres)
         trust = j == 0
-        for q in range(small.shape[0]):
-            if active[small[q]] != 0:
-                trust = False
+        c0 = int(dense_rules[j, 4])
+        nc = int(dense_rules[j, 5])
+        if trust:
+            ns = _small_cones(p, small, active, spheres, obj_kind, obj_geom, cones)
+            for q in range(nc):
+                cx, cy, cz = _direction(cell_tab, c0 + q, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+                cell_ok[q] = 1 if _cone_clear(cx, cy, cz, cell_cos[c0 + q], cell_sin[c0 + q], cones, ns) else 0
         out[i] = _dense_cells(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, dense_tab, cell_tab, cell_rows,
-                              cell_nb_start, cell_nb, int(dense_rules[j, 4]), int(dense_rules[j, 5]), trust,
+                              cell_nb_start, cell_nb, c0, nc, trust, cell_ok,
                               dense_rules[j, 2], cell_s, kstart, active, obj_kind, obj_geom, obj_int, obj_mat,
                               obj_motion, mat_kind, mat_mean, mat_par, mat_comp_start, comp, img_first, img_level,
                               img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind, bg_par) / dense_rules[j, 1]
@@ -927,6 +1031,16 @@ def dense_rule_tables(sigma: float, span: float):
             np.concatenate(nbs).astype(np.int64), np.array(cs))
 
 
+def cell_half_angles(tab, cell_tab, cell_rows) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) (C,) of each dense cell's half-angle: the angle from its centre to its farthest ray (exact, from
+    the exponential-map tables: the dot product of two rows is the cosine of their angle), widened by 1e-9 rad."""
+    ang = np.empty(len(cell_tab))
+    for c, (a, b) in enumerate(cell_rows):
+        dots = np.clip(tab[a:b] @ cell_tab[c], -1.0, 1.0)
+        ang[c] = float(np.arccos(dots).max()) + 1e-9
+    return np.cos(ang), np.sin(ang)
+
+
 class WorldRenderer:
     """The receptor renderer of one eye in one compiled world (guf.vision.world.layout.WorldArrays, or a world
     with ``compile()``).
@@ -960,6 +1074,8 @@ class WorldRenderer:
         (self.dense_tab, self.dense_rules, self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb,
          self.cell_s) = dense_rule_tables(self.sigma, hi - lo)
         self.chirp_tab = offset_table(sunflower(N_CHIRP, math.sqrt(1.0 - CHIRP_FOOTPRINT ** 2))[0], self.sigma)
+        self.cell_cos, self.cell_sin = cell_half_angles(self.dense_tab, self.cell_tab, self.cell_rows)
+        self.cell_ok = np.zeros(MAX_CELLS, np.int64)
         # the objects sorted by kind (the kernels loop over each kind's rows)
         order = np.argsort(A.obj_kind, kind="stable")
         self.order = order
@@ -976,6 +1092,7 @@ class WorldRenderer:
         # the objects a receptor's rays can meet (render's kernel culls the rest per receptor; the reference and the
         # rays of luminance() take every object)
         self.active = np.ones(len(self.obj_kind), np.int64)
+        self.cones = np.zeros((len(self.obj_kind), 12))
         self.all_active = np.ones(len(self.obj_kind), np.int64)
         tabs = (self.grid_tab, self.probe_tab, self.chirp_tab, self.dense_tab, self.cell_tab)
         self.cos_cone = math.cos(min(math.pi, max(float(np.arccos(np.clip(t[:, 0], -1.0, 1.0)).max()) for t in tabs)
@@ -1011,9 +1128,10 @@ class WorldRenderer:
         small = np.flatnonzero(self.finite & (np.linalg.norm(sp[:, :3] - p, axis=1) > sp[:, 3])).astype(np.int64)
         return render_frame(p, R, float(time_ms), self.axes, self.tan1, self.tan2, self.sigma, self.grid_tab,
                             self.grid_w, self.probe_tab, self.chirp_tab, self.dense_tab, self.dense_rules,
-                            self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s, small, sp,
-                            self.cos_cone, self.amp_tol, TRATIO_MAX, self.kstart, self.active, self.obj_kind, g,
-                            self.obj_int, self.obj_mat, self.obj_motion, *self._rest, out, self.tiers)
+                            self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s,
+                            self.cell_cos, self.cell_sin, small, sp, self.cos_cone, self.amp_tol, TRATIO_MAX,
+                            self.kstart, self.active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
+                            *self._rest, self.cell_ok, self.cones, out, self.tiers)
 
     def luminance(self, p_W_mm, dirs_W, s_rad: float = 0.0, time_ms: float = 0.0) -> np.ndarray:
         """The world's luminance along rays dirs_W (m, 3) (unit, world) from p_W_mm, each pre-filtered by an angular
