@@ -369,3 +369,35 @@ def test_the_dense_rules_cells_partition_their_rays():
             assert cs[c] > foot * sigma
             for m in nb[nb_start[c]:nb_start[c + 1]]:
                 assert c in nb[nb_start[m]:nb_start[m + 1]] and c0 <= m < c0 + nc
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_the_plane_rule_is_the_converged_acceptance_on_a_grating(moving):
+    """_plane_sines (the plane tier: one plane of sinusoidal texture filling the acceptance, its integral reduced
+    to one dimension) against the converged reference (16 384 rays a receptor) on a floor of two gratings seen at
+    random attitudes from 20 mm, obliquely and head on, the texture drifting or still: the receptors it takes agree
+    within 0.3 % of the luminance range (the ray rules it replaced erred up to ~1 % on such chirps), and it takes
+    a third of the receptors (about half see the floor, and the ray tiers keep those within 5 sigma of its
+    horizon)."""
+    tex = {"kind": "sines", "mean_luminance": 0.5, "gratings": [
+        {"wavelength_mm": 30.0, "angle_deg": 20.0, "contrast": 0.6, "phase_deg": 10.0},
+        {"wavelength_mm": 12.0, "angle_deg": 110.0, "contrast": 0.4, "phase_deg": 0.0}]}
+    floor = {"kind": "plane", "name": "floor", "point_mm": [0, 0, -20], "normal": [0, 0, 1], "texture": tex}
+    if moving:
+        floor["motion"] = {"texture_velocity_mm_s": [40.0, -25.0]}
+    w = _objects_world([floor])
+    ren = wr.WorldRenderer(EYE, w)
+    rng = np.random.default_rng(2)
+    taken = 0
+    worst = 0.0
+    for k in range(3):
+        R = attitude_from_angles(rng.uniform(0, 2 * math.pi), *np.radians(rng.uniform(-60, 60, 2)))
+        t = 37.0 if moving else 0.0
+        v = ren.render(np.zeros(3), R, time_ms=t)
+        tiers = ren.tiers.copy()
+        ref = ren.reference(np.zeros(3), R, 16384, time_ms=t)
+        sel = tiers == wr.TIER_PLANE
+        taken += sel.sum()
+        worst = max(worst, float(np.abs(v[sel] - ref[sel]).max()))
+    assert worst < 0.003 * 1.0, worst  # the range: 0.5 +- 0.5 (gratings of contrast 1 in sum)
+    assert taken > 3 * EYE.n_receptors / 3, taken

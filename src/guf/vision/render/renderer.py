@@ -30,7 +30,7 @@ from guf.vision.render.table import CorridorTable, layout_of
 from guf.vision.scene import KIND_CYLINDER, Scene, SceneArrays, same_arrays
 
 #: the renderer's method, part of cached calibrations' keys (guf.vision.calibrate)
-METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1+world-v2"
+METHOD_TAG = "table-v1+soft-v1+rings-v1+stripe-v1+world-v3"
 #: auto (default): the soft-rule tables where they apply (guf.vision.render.table), else world;
 #: table: the same, but a scene the tables do not cover is an error; world: the ray-casting renderer of any
 #: pose in any world (guf.vision.world.render), at every pose; soft: the adaptive soft rule

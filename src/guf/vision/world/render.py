@@ -4,7 +4,11 @@ Each receptor's value is the integral of the world's luminance over its Gaussian
 sigma per tangent axis). The Gaussian is split, ``sigma^2 = sigma1^2 + s^2``: a fixed quadrature of the
 sigma1 part (rays), each ray's luminance pre-filtered analytically by a Gaussian footprint of angular standard
 deviation ``s`` projected onto the surface it hits (so distant and oblique texture fades to its mean instead
-of aliasing). Three tiers, chosen per receptor and per frame by what its rays see (docs/vision.md):
+of aliasing). A receptor whose acceptance lies on one plane of uniform or sinusoidal texture (its axis, the one-
+surface rule's 9 rays and the 8 probes meet it, no small object near, its horizon beyond PLANE_HORIZON sigma)
+takes the **plane** tier (:func:`_plane_sines`: the integral reduced to one dimension, exact across the plane's
+horizon direction, 24 nodes along it, no rays); the others take one of three ray tiers, chosen per receptor and
+per frame by what its rays see (docs/vision.md):
 
 * **surface**: a 3 x 3 Gauss-Hermite product rule (sigma1 = 0.6 sigma, s = 0.8 sigma), when its rays and 8 probes
   at PROBE_RADIUS sigma meet one surface, no small object's silhouette comes within NEAR_SIGMAS sigma, and the
@@ -43,7 +47,7 @@ from numba import njit
 from guf.kernels import KERNEL, stack_f64, stack_i64
 
 from guf.vision.world.layout import (BG_PANORAMA, BG_SKY, K_CYLINDER, K_DISC, K_MESH, K_PLANE, K_RECT, K_SPHERE,
-                                     M_CHECKER, M_IMAGE, M_SINES, M_SQUARE)
+                                     M_CHECKER, M_IMAGE, M_SINES, M_SQUARE, M_UNIFORM)
 from guf.vision.world.bvh import mesh_hit
 from guf.vision.world.textures import checker_filtered_cov, image_sample, panorama_sample, square_wave_filtered
 
@@ -496,9 +500,14 @@ def shade_hit(o, tri, b1, b2, t, dx, dy, dz, ox, oy, oz, s, widen, time, obj_kin
 #: PROBE_RADIUS cos(22.5 deg) ~ 2.0 sigma to the axis separates at least one probe from the axis
 PROBE_RADIUS = 2.2
 N_PROBES = 8
-#: tiers, as :func:`render_frame` reports them per receptor
+#: tiers, as :func:`render_frame` reports them per receptor (TIER_DENSE + the dense rule's index; TIER_PLANE last)
 TIER_SURFACE, TIER_CHIRP, TIER_DENSE = 0, 1, 2
-TIER_NAMES = ("surface", "chirp") + tuple("dense" if n == N_DENSE else f"dense-{n}" for n, _, _ in DENSE_RULES)
+TIER_NAMES = (("surface", "chirp") + tuple("dense" if n == N_DENSE else f"dense-{n}" for n, _, _ in DENSE_RULES)
+              + ("plane",))
+TIER_PLANE = len(TIER_NAMES) - 1
+#: the plane rule (:func:`_plane_sines`): Gauss-Hermite nodes across the plane's horizon direction, the footprint
+#: along it / sigma, and the nearest the plane's horizon may come to the axis (sigma; nearer, the ray tiers)
+PLANE_NODES, PLANE_FOOTPRINT, PLANE_HORIZON = 24, 0.3, 5.0
 
 
 def bounding_spheres(obj_kind, obj_geom, obj_int, tri_v) -> np.ndarray:
@@ -689,6 +698,75 @@ def _cull(p, a0, a1, a2, cos_cone, spheres, active):
 
 
 @njit(inline="always", **KERNEL)
+def _plane_sines(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, o, sigma, plane_x, plane_w, obj_geom, obj_mat,
+                 obj_motion, mat_kind, mat_mean, mat_comp_start, comp):
+    """A receptor's value on one plane (a plane, rectangle or disc o, taken to fill its acceptance) of uniform or
+    sinusoidal texture, by the acceptance's integral reduced to one dimension; NaN when the plane's horizon comes
+    within PLANE_HORIZON sigma of the axis (the ray tiers then).
+
+    In gnomonic coordinates y about the axis a, with the tangent basis turned so that the plane's normal n has no
+    component along the second axis, a ray d = a + y1 f + y2 g meets the plane at t = D / (n.a + beta y1), and a
+    sinusoid's phase is C + t kappa.d: linear in y2 for each y1. The Gaussian integral over y2 is then exact (the
+    acceptance's density in gnomonic coordinates to second order in sigma, ``1 + rho^4 / (3 sigma^2) - 4 rho^2 /
+    3``, rho = |y|, a polynomial times the Gaussian), and the one over y1 a Gauss-Hermite rule of PLANE_NODES nodes
+    (plane_x, plane_w: std sqrt(1 - PLANE_FOOTPRINT^2) sigma) each pre-filtered along y1 by a footprint of
+    PLANE_FOOTPRINT sigma (the phase linearised there)."""
+    m = obj_mat[o]
+    mean = mat_mean[m]
+    nx, ny, nz = obj_geom[o, 3], obj_geom[o, 4], obj_geom[o, 5]
+    D = nx * (obj_geom[o, 0] - p[0]) + ny * (obj_geom[o, 1] - p[1]) + nz * (obj_geom[o, 2] - p[2])
+    nf = nx * f0 + ny * f1 + nz * f2
+    ng = nx * g0 + ny * g1 + nz * g2
+    na = nx * a0 + ny * a1 + nz * a2
+    be = math.sqrt(nf * nf + ng * ng)
+    if be * PLANE_HORIZON * sigma >= abs(na):
+        return math.nan  # the horizon (na + be y1 = 0) within PLANE_HORIZON sigma
+    if mat_kind[m] == M_UNIFORM:
+        return mean
+    if be > 0.0:
+        ca, sa = nf / be, ng / be
+    else:
+        ca, sa = 1.0, 0.0
+    # the turned basis: f' along n's tangential part, g' across it (n.g' = 0)
+    h0, h1, h2 = ca * f0 + sa * g0, ca * f1 + sa * g1, ca * f2 + sa * g2
+    k0, k1, k2 = -sa * f0 + ca * g0, -sa * f1 + ca * g1, -sa * f2 + ca * g2
+    s1 = sigma * math.sqrt(1.0 - PLANE_FOOTPRINT * PLANE_FOOTPRINT)
+    sf2 = (PLANE_FOOTPRINT * sigma) ** 2
+    sg2 = sigma * sigma
+    rx, ry, rz = p[0] - obj_geom[o, 0], p[1] - obj_geom[o, 1], p[2] - obj_geom[o, 2]
+    out = mean
+    for c in range(mat_comp_start[m], mat_comp_start[m + 1]):
+        ku = comp[c, 0]
+        kv = comp[c, 1]
+        # the wave vector in the world: ku e_u + kv e_v; the phase at the eye (the texture's own motion too)
+        wx = ku * obj_geom[o, 6] + kv * obj_geom[o, 9]
+        wy = ku * obj_geom[o, 7] + kv * obj_geom[o, 10]
+        wz = ku * obj_geom[o, 8] + kv * obj_geom[o, 11]
+        C = wx * rx + wy * ry + wz * rz + comp[c, 3] - (ku * obj_motion[o, 3] + kv * obj_motion[o, 4]) * time
+        ka = wx * a0 + wy * a1 + wz * a2
+        kf = wx * h0 + wy * h1 + wz * h2
+        kg = wx * k0 + wy * k1 + wz * k2
+        acc = 0.0
+        for j in range(plane_x.shape[0]):
+            y1 = plane_x[j] * s1
+            den = na + be * y1
+            q = D / den
+            phase = C + q * (ka + y1 * kf)
+            dA = D * (kf * na - ka * be) / (den * den)  # d phase / d y1
+            b = q * kg  # d phase / d y2
+            bs2 = b * b * sg2
+            e = 0.5 * (bs2 + dA * dA * sf2)
+            if e > 40.0:
+                continue
+            y2 = y1 * y1
+            poly = ((1.0 + y2 * y2 / (3.0 * sg2) - 4.0 * y2 / 3.0) + (2.0 * y2 / (3.0 * sg2) - 4.0 / 3.0) * sg2
+                    * (1.0 - bs2) + sg2 / 3.0 * (3.0 - 6.0 * bs2 + bs2 * bs2))
+            acc += plane_w[j] * poly * math.exp(-e) * math.cos(phase)
+        out += comp[c, 2] * acc
+    return out
+
+
+@njit(inline="always", **KERNEL)
 def _small_cones(p, small, active, spheres, obj_kind, obj_geom, cones):
     """The cones, seen from the eye at p, that hold each active small object, into cones' first rows (returned:
     how many): a finite cylinder by the arc of its axis segment widened by its angular radius at its nearest
@@ -788,7 +866,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                  amp_tol, tratio_max,
                  kstart, active, obj_kind, obj_geom, obj_int, obj_mat, obj_motion, mat_kind, mat_mean, mat_par,
                  mat_comp_start, comp, img_first, img_level, img_data, tri_v, tri_uv, bvh_box, bvh_meta, bg_kind,
-                 bg_par, cell_ok, cones, out, tiers):
+                 bg_par, cell_ok, cones, plane_x, plane_w, out, tiers):
     """Receptor values (n,) into out for the eye at p (3,) mm with eye-to-world rotation R (3, 3) at time (ms);
     tiers (n,) int64 gets each receptor's tier (TIER_SURFACE, TIER_CHIRP, or TIER_DENSE + the dense rule's index).
 
@@ -823,6 +901,34 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         g1 = R[1, 0] * tan2[i, 0] + R[1, 1] * tan2[i, 1] + R[1, 2] * tan2[i, 2]
         g2 = R[2, 0] * tan2[i, 0] + R[2, 1] * tan2[i, 1] + R[2, 2] * tan2[i, 2]
         _cull(p, a0, a1, a2, cos_cone, spheres, active)
+        # the plane rule: the axis meets a plane of uniform or sinusoidal texture, and so do the grid and the
+        # probes (their ids only), with no small object near
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], a0, a1, a2, time, kstart, active, obj_geom, obj_int,
+                                     obj_motion, tri_v, bvh_box, bvh_meta)
+        if o >= 0 and obj_kind[o] <= K_DISC and (mat_kind[obj_mat[o]] == M_SINES or
+                                                  mat_kind[obj_mat[o]] == M_UNIFORM):
+            plain = True
+            for k in range(1, G + P):
+                if k < G:
+                    dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+                else:
+                    dx, dy, dz = _direction(probe_tab, k - G, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+                t, o2, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                              obj_motion, tri_v, bvh_box, bvh_meta)
+                if o2 != o:
+                    plain = False
+                    break
+            if plain and small.shape[0] > 0:
+                near = _near_small(p[0], p[1], p[2], a0, a1, a2, sigma, small, spheres, obj_kind, obj_geom)
+                if near >= 0 and near != o:
+                    plain = False
+            if plain:
+                v = _plane_sines(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, o, sigma, plane_x, plane_w, obj_geom,
+                                 obj_mat, obj_motion, mat_kind, mat_mean, mat_comp_start, comp)
+                if v == v:
+                    out[i] = v
+                    tiers[i] = TIER_PLANE
+                    continue
         simple = True
         first = -2
         tmin = INF
@@ -1076,6 +1182,8 @@ class WorldRenderer:
         self.chirp_tab = offset_table(sunflower(N_CHIRP, math.sqrt(1.0 - CHIRP_FOOTPRINT ** 2))[0], self.sigma)
         self.cell_cos, self.cell_sin = cell_half_angles(self.dense_tab, self.cell_tab, self.cell_rows)
         self.cell_ok = np.zeros(MAX_CELLS, np.int64)
+        px, pw = np.polynomial.hermite_e.hermegauss(PLANE_NODES)
+        self.plane_x, self.plane_w = np.ascontiguousarray(px), np.ascontiguousarray(pw / pw.sum())
         # the objects sorted by kind (the kernels loop over each kind's rows)
         order = np.argsort(A.obj_kind, kind="stable")
         self.order = order
@@ -1131,7 +1239,7 @@ class WorldRenderer:
                             self.cell_tab, self.cell_rows, self.cell_nb_start, self.cell_nb, self.cell_s,
                             self.cell_cos, self.cell_sin, small, sp, self.cos_cone, self.amp_tol, TRATIO_MAX,
                             self.kstart, self.active, self.obj_kind, g, self.obj_int, self.obj_mat, self.obj_motion,
-                            *self._rest, self.cell_ok, self.cones, out, self.tiers)
+                            *self._rest, self.cell_ok, self.cones, self.plane_x, self.plane_w, out, self.tiers)
 
     def luminance(self, p_W_mm, dirs_W, s_rad: float = 0.0, time_ms: float = 0.0) -> np.ndarray:
         """The world's luminance along rays dirs_W (m, 3) (unit, world) from p_W_mm, each pre-filtered by an angular
