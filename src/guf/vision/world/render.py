@@ -6,7 +6,7 @@ sigma1 part (rays), each ray's luminance pre-filtered analytically by a Gaussian
 deviation ``s`` projected onto the surface it hits (so distant and oblique texture fades to its mean instead
 of aliasing). A receptor whose acceptance lies on one plane of uniform or sinusoidal texture (its axis, the one-
 surface rule's 9 rays and the 8 probes meet it, no small object near, its horizon beyond PLANE_HORIZON sigma)
-takes the **plane** tier (:func:`_plane_sines`: the integral reduced to one dimension, exact across the plane's
+takes the **plane** tier (``_plane_sines``: the integral reduced to one dimension, exact across the plane's
 horizon direction, 24 nodes along it, no rays); the others take one of three ray tiers, chosen per receptor and
 per frame by what its rays see (docs/vision.md):
 
@@ -505,7 +505,7 @@ TIER_SURFACE, TIER_CHIRP, TIER_DENSE = 0, 1, 2
 TIER_NAMES = (("surface", "chirp") + tuple("dense" if n == N_DENSE else f"dense-{n}" for n, _, _ in DENSE_RULES)
               + ("plane",))
 TIER_PLANE = len(TIER_NAMES) - 1
-#: the plane rule (:func:`_plane_sines`): Gauss-Hermite nodes across the plane's horizon direction, the footprint
+#: the plane rule (``_plane_sines``): Gauss-Hermite nodes across the plane's horizon direction, the footprint
 #: along it / sigma, and the nearest the plane's horizon may come to the axis (sigma; nearer, the ray tiers)
 PLANE_NODES, PLANE_FOOTPRINT, PLANE_HORIZON = 24, 0.3, 5.0
 
