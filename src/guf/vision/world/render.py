@@ -583,6 +583,32 @@ def _direction(tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2):
 
 
 @njit(inline="always", **KERNEL)
+def _grid_or_probe(grid_tab, probe_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2):
+    """Ray k of the one-surface rule's grid followed by the probes (:func:`_direction`)."""
+    if k < grid_tab.shape[0]:
+        return _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+    return _direction(probe_tab, k - grid_tab.shape[0], a0, a1, a2, f0, f1, f2, g0, g1, g2)
+
+
+@njit(inline="always", **KERNEL)
+def _meets_only(sid, k0, k1, grid_tab, probe_tab, a0, a1, a2, f0, f1, f2, g0, g1, g2, p, time, sigma, small, spheres,
+                kstart, active, obj_kind, obj_geom, obj_int, obj_motion, tri_v, bvh_box, bvh_meta, bg_kind):
+    """Whether rays k0 .. k1 - 1 of the grid and probes (:func:`_grid_or_probe`) all meet surface sid
+    (:func:`_surface_id`) and no other small object's silhouette comes near the axis (:func:`_near_small`)."""
+    for k in range(k0, k1):
+        dx, dy, dz = _grid_or_probe(grid_tab, probe_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                     obj_motion, tri_v, bvh_box, bvh_meta)
+        if _surface_id(o, dz, bg_kind) != sid:
+            return False
+    if small.shape[0] > 0:
+        near = _near_small(p[0], p[1], p[2], a0, a1, a2, sigma, small, spheres, obj_kind, obj_geom)
+        if near >= 0 and near != sid:
+            return False
+    return True
+
+
+@njit(inline="always", **KERNEL)
 def _surface_id(o, dz, bg_kind):
     """The surface a cast met, for telling surfaces apart: the object, or -1 for the background, -2 below the
     sky's horizon (another surface)."""
@@ -794,34 +820,32 @@ def _small_cones(p, small, active, spheres, obj_kind, obj_geom, cones):
             nz = bx * ey - by * ex
             nn = math.sqrt(nx * nx + ny * ny + nz * nz)
             if dmin > obj_geom[o, 12] and nn > 1e-12 * n1 * n2:
-                sb = obj_geom[o, 12] / dmin
-                cones[ns, 0] = 1.0
-                cones[ns, 1] = bx / n1
-                cones[ns, 2] = by / n1
-                cones[ns, 3] = bz / n1
-                cones[ns, 4] = ex / n2
-                cones[ns, 5] = ey / n2
-                cones[ns, 6] = ez / n2
-                cones[ns, 7] = nx / nn
-                cones[ns, 8] = ny / nn
-                cones[ns, 9] = nz / nn
-                cones[ns, 10] = math.sqrt(1.0 - sb * sb)
-                cones[ns, 11] = sb
+                # the arc's ends e1, e2 (1-3, 4-6) and its normal (7-9)
+                for q3 in range(3):
+                    cones[ns, 4 + q3] = (ex, ey, ez)[q3] / n2
+                    cones[ns, 7 + q3] = (nx, ny, nz)[q3] / nn
+                _cone_row(cones, ns, 1.0, bx / n1, by / n1, bz / n1, obj_geom[o, 12] / dmin)
                 ns += 1
                 continue
         vx = spheres[o, 0] - p[0]
         vy = spheres[o, 1] - p[1]
         vz = spheres[o, 2] - p[2]
         dd = math.sqrt(vx * vx + vy * vy + vz * vz)
-        sa = min(1.0, spheres[o, 3] / dd)
-        cones[ns, 0] = 0.0
-        cones[ns, 1] = vx / dd
-        cones[ns, 2] = vy / dd
-        cones[ns, 3] = vz / dd
-        cones[ns, 10] = math.sqrt(1.0 - sa * sa)
-        cones[ns, 11] = sa
+        _cone_row(cones, ns, 0.0, vx / dd, vy / dd, vz / dd, min(1.0, spheres[o, 3] / dd))
         ns += 1
     return ns
+
+
+@njit(inline="always", **KERNEL)
+def _cone_row(cones, row, kind, ux, uy, uz, s):
+    """Row row of :func:`_small_cones`' table: the kind, a direction u (1-3) and the widening's cos and sin (10, 11)
+    from its sine s."""
+    cones[row, 0] = kind
+    cones[row, 1] = ux
+    cones[row, 2] = uy
+    cones[row, 3] = uz
+    cones[row, 10] = math.sqrt(1.0 - s * s)
+    cones[row, 11] = s
 
 
 @njit(inline="always", **KERNEL)
@@ -907,22 +931,9 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                                      obj_motion, tri_v, bvh_box, bvh_meta)
         if o >= 0 and obj_kind[o] <= K_DISC and (mat_kind[obj_mat[o]] == M_SINES or
                                                   mat_kind[obj_mat[o]] == M_UNIFORM):
-            plain = True
-            for k in range(1, G + P):
-                if k < G:
-                    dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
-                else:
-                    dx, dy, dz = _direction(probe_tab, k - G, a0, a1, a2, f0, f1, f2, g0, g1, g2)
-                t, o2, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
-                                              obj_motion, tri_v, bvh_box, bvh_meta)
-                if o2 != o:
-                    plain = False
-                    break
-            if plain and small.shape[0] > 0:
-                near = _near_small(p[0], p[1], p[2], a0, a1, a2, sigma, small, spheres, obj_kind, obj_geom)
-                if near >= 0 and near != o:
-                    plain = False
-            if plain:
+            if _meets_only(o, 1, G + P, grid_tab, probe_tab, a0, a1, a2, f0, f1, f2, g0, g1, g2, p, time, sigma,
+                           small, spheres, kstart, active, obj_kind, obj_geom, obj_int, obj_motion, tri_v, bvh_box,
+                           bvh_meta, bg_kind):
                 v = _plane_sines(p, time, a0, a1, a2, f0, f1, f2, g0, g1, g2, o, sigma, plane_x, plane_w, obj_geom,
                                  obj_mat, obj_motion, mat_kind, mat_mean, mat_comp_start, comp)
                 if v == v:
@@ -960,17 +971,9 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
                 tmax = t
         chirp = simple and amp > amp_tol and tmax > tratio_max * tmin
         if simple:
-            for k in range(P):
-                dx, dy, dz = _direction(probe_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
-                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
-                                         obj_motion, tri_v, bvh_box, bvh_meta)
-                if _surface_id(o, dz, bg_kind) != first:
-                    simple = False
-                    break
-        if simple and small.shape[0] > 0:
-            near = _near_small(p[0], p[1], p[2], a0, a1, a2, sigma, small, spheres, obj_kind, obj_geom)
-            if near >= 0 and near != first:
-                simple = False
+            simple = _meets_only(first, G, G + P, grid_tab, probe_tab, a0, a1, a2, f0, f1, f2, g0, g1, g2, p, time,
+                                 sigma, small, spheres, kstart, active, obj_kind, obj_geom, obj_int, obj_motion, tri_v,
+                                 bvh_box, bvh_meta, bg_kind)
         if simple and not chirp:
             out[i] = acc
             tiers[i] = TIER_SURFACE
@@ -998,10 +1001,7 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         lo = INF
         hi = -INF
         for k in range(G + P):
-            if k < G:
-                dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
-            else:
-                dx, dy, dz = _direction(probe_tab, k - G, a0, a1, a2, f0, f1, f2, g0, g1, g2)
+            dx, dy, dz = _grid_or_probe(grid_tab, probe_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
             t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
                                          obj_motion, tri_v, bvh_box, bvh_meta)
             if o < 0:
