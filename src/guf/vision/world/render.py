@@ -927,8 +927,9 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         _cull(p, a0, a1, a2, cos_cone, spheres, active)
         # the plane rule: the axis meets a plane of uniform or sinusoidal texture, and so do the grid and the
         # probes (their ids only), with no small object near
-        t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], a0, a1, a2, time, kstart, active, obj_geom, obj_int,
-                                     obj_motion, tri_v, bvh_box, bvh_meta)
+        ta, oa, tria, b1a, b2a = cast_all(p[0], p[1], p[2], a0, a1, a2, time, kstart, active, obj_geom, obj_int,
+                                          obj_motion, tri_v, bvh_box, bvh_meta)
+        o = oa
         if o >= 0 and obj_kind[o] <= K_DISC and (mat_kind[obj_mat[o]] == M_SINES or
                                                   mat_kind[obj_mat[o]] == M_UNIFORM):
             if _meets_only(o, 1, G + P, grid_tab, probe_tab, a0, a1, a2, f0, f1, f2, g0, g1, g2, p, time, sigma,
@@ -948,8 +949,11 @@ def render_frame(p, R, time, axes, tan1, tan2, sigma, grid_tab, grid_w, probe_ta
         acc = 0.0
         for k in range(G):
             dx, dy, dz = _direction(grid_tab, k, a0, a1, a2, f0, f1, f2, g0, g1, g2)
-            t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
-                                         obj_motion, tri_v, bvh_box, bvh_meta)
+            if k == 0:  # the axis (the grid's first ray, offset 0: dx, dy, dz is a exactly), cast above
+                t, o, tri, b1, b2 = ta, oa, tria, b1a, b2a
+            else:
+                t, o, tri, b1, b2 = cast_all(p[0], p[1], p[2], dx, dy, dz, time, kstart, active, obj_geom, obj_int,
+                                             obj_motion, tri_v, bvh_box, bvh_meta)
             sid = _surface_id(o, dz, bg_kind)  # the sky's horizon is an edge: below it, another surface
             if k == 0:
                 first = sid
@@ -1173,6 +1177,8 @@ class WorldRenderer:
         # the axis ray first: the receptor's surface is the one its axis meets
         first = np.argsort(np.hypot(gxy[:, 0], gxy[:, 1]), kind="stable")
         self.grid_tab, self.grid_w = offset_table(gxy[first], self.sigma), np.ascontiguousarray(gw[first])
+        # (the kernel reuses its axis cast for the grid's first ray)
+        assert np.array_equal(self.grid_tab[0], (1.0, 0.0, 0.0)), "the one-surface rule's first ray is the axis"
         self.probe_tab = offset_table(probe_offsets(), self.sigma)
         lo, hi = A.luminance_range
         self.amp_tol = AMP_TOL * (hi - lo)
